@@ -1,0 +1,49 @@
+"""towjax: a differentiable simulator of an underwater towed system in JAX.
+
+The physics follows ``MODEL.md`` (the model specification): an Ablow & Schechter
+cable discretised with Burgess's box scheme (or the generalized-alpha method),
+coupled through a pluggable *terminal* (a point body, an anchor, later the 6-DOF
+vehicle) and driven by the ship's tow-point velocity. Everything is float64.
+"""
+
+import jax
+
+from towjax import _xla  # noqa: F401  (sets XLA CPU options before the backend starts)
+
+jax.config.update("jax_enable_x64", True)
+
+from towjax.cable import Cable  # noqa: E402
+from towjax.currents import UniformCurrent  # noqa: E402
+from towjax.errors import (  # noqa: E402
+    ConfigError,
+    ConvergenceError,
+    SlackCableError,
+    TowjaxError,
+)
+from towjax.schemes import BoxScheme, GeneralizedAlpha  # noqa: E402
+from towjax.ship import ShipMotion  # noqa: E402
+from towjax.simulation import Results, simulate  # noqa: E402
+from towjax.steady import SteadyState, steady_state  # noqa: E402
+from towjax.system import TowSystem, Water  # noqa: E402
+from towjax.terminals import Anchor, PointBody  # noqa: E402
+
+__all__ = [
+    "Anchor",
+    "BoxScheme",
+    "Cable",
+    "ConfigError",
+    "ConvergenceError",
+    "GeneralizedAlpha",
+    "PointBody",
+    "Results",
+    "ShipMotion",
+    "SlackCableError",
+    "SteadyState",
+    "TowSystem",
+    "TowjaxError",
+    "UniformCurrent",
+    "Water",
+    "simulate",
+    "steady_state",
+]
+__version__ = "0.1.0"

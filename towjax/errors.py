@@ -1,0 +1,37 @@
+"""Exceptions raised at towjax's Python entry points (never inside traced code)."""
+
+
+class TowjaxError(Exception):
+    """Base class of all towjax errors."""
+
+
+class ConfigError(TowjaxError, ValueError):
+    """Invalid input: names the field, the value given and what is allowed."""
+
+    def __init__(self, field: str, value: object, allowed: str):
+        self.field, self.value, self.allowed = field, value, allowed
+        super().__init__(f"{field} = {value!r} is invalid: {allowed}")
+
+
+class ConvergenceError(TowjaxError, RuntimeError):
+    """A Newton solve did not converge (time in s, final scaled residual)."""
+
+    def __init__(self, time: float, residual: float, iterations: int, what: str = "time step"):
+        self.time, self.residual, self.iterations = time, residual, iterations
+        super().__init__(
+            f"Newton solve of the {what} at t = {time:.4f} s did not converge: scaled residual "
+            f"{residual:.3e} after {iterations} iterations (try a smaller dt, more Newton "
+            f"iterations, or check that the cable stays taut)"
+        )
+
+
+class SlackCableError(TowjaxError, RuntimeError):
+    """The cable went slack (tension <= 0), which the taut-cable model cannot represent."""
+
+    def __init__(self, time: float, node: int, tension: float):
+        self.time, self.node, self.tension = time, node, tension
+        super().__init__(
+            f"cable went slack at t = {time:.4f} s: tension {tension:.4g} N at node {node} "
+            f"(node 0 is the body end). The Ablow-Schechter model needs T > 0 everywhere; "
+            f"reduce the manoeuvre's severity or increase the body's wet weight/drag"
+        )

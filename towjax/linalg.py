@@ -1,0 +1,134 @@
+"""Structured linear algebra for the Newton step: block-tridiagonal LU, O(N).
+
+The coupled step's Jacobian, with rows grouped six at a time (MODEL.md section 6,
+see :mod:`towjax.system` for the ordering), is block tridiagonal: N blocks of
+6x6 followed by one last, larger block that also holds the terminal's unknowns.
+
+The factorisation is block Gaussian elimination (block Thomas) in which every
+diagonal block is inverted by Gauss-Jordan elimination **with partial pivoting**
+inside the block (the leading entries of several blocks are zero, so pivoting is
+required). Everything is plain ``jnp`` arithmetic in one ``lax.scan``: on CPU,
+LAPACK custom calls on 6x6 blocks cost more than the arithmetic. The factor is
+stored so that :func:`solve` is linear in the right-hand side and reusable
+(chord Newton, implicit differentiation).
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jax import Array, lax
+
+
+def matmul(a: Array, b: Array) -> Array:
+    """Small batched matrix product as a broadcast sum (fuses on XLA CPU)."""
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def matvec(a: Array, x: Array) -> Array:
+    return jnp.sum(a * x[..., None, :], axis=-1)
+
+
+def inverse_pivoted(a: Array) -> Array:
+    """Inverse of a small square matrix by Gauss-Jordan with partial pivoting.
+
+    Unrolled over the (static, small) dimension; no LAPACK call. A singular
+    matrix gives non-finite entries, which the Newton solver reports.
+    """
+    n = a.shape[-1]
+    m = jnp.concatenate([a, jnp.eye(n, dtype=a.dtype)], axis=-1)
+    rows = jnp.arange(n)
+    for c in range(n):
+        score = jnp.where(rows >= c, jnp.abs(m[:, c]), -1.0)
+        p = jnp.argmax(score)
+        row_c, row_p = m[c], m[p]
+        m = jnp.where((rows == c)[:, None], row_p, jnp.where((rows == p)[:, None], row_c, m))
+        pivot_row = m[c] / m[c, c]
+        m = jnp.where((rows == c)[:, None], pivot_row, m - m[:, c:c + 1] * pivot_row)
+    return m[:, n:]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class BlockTridiagonal:
+    """A block-tridiagonal matrix with N uniform blocks and one last block.
+
+    Row block k (k = 0..N-1) has ``lower[k]`` (coupling to block k-1; ``lower[0]``
+    is ignored), ``diag[k]`` and ``upper[k]`` (coupling to block k+1). The last row
+    block (index N, size m >= 6) couples to block N-1 through ``last_lower`` (m x 6)
+    and has diagonal ``last_diag`` (m x m); ``upper[N-1]`` multiplies only the first
+    six unknowns of the last block.
+    """
+
+    lower: Array  # (N, 6, 6)
+    diag: Array  # (N, 6, 6)
+    upper: Array  # (N, 6, 6)
+    last_lower: Array  # (m, 6)
+    last_diag: Array  # (m, m)
+
+    def dense(self) -> Array:
+        """The assembled dense matrix (tests and debugging only)."""
+        n, b = self.diag.shape[0], self.diag.shape[1]
+        m = self.last_diag.shape[0]
+        size = n * b + m
+        out = jnp.zeros((size, size))
+        for k in range(n):
+            out = out.at[k * b:(k + 1) * b, k * b:(k + 1) * b].set(self.diag[k])
+            if k > 0:
+                out = out.at[k * b:(k + 1) * b, (k - 1) * b:k * b].set(self.lower[k])
+            out = out.at[k * b:(k + 1) * b, (k + 1) * b:(k + 2) * b].set(self.upper[k])
+        out = out.at[n * b:, (n - 1) * b:n * b].set(self.last_lower)
+        out = out.at[n * b:, n * b:].set(self.last_diag)
+        return out
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class BlockFactor:
+    """LU factor of a :class:`BlockTridiagonal` (inverse pivots and eliminated uppers)."""
+
+    lower: Array
+    inv_diag: Array  # (N, 6, 6) inverses of the Schur-complemented diagonal blocks
+    elim_upper: Array  # (N, 6, 6) C_k = inv_diag_k @ upper_k
+    last_lower: Array
+    last_inv_diag: Array
+
+
+def factor(mat: BlockTridiagonal) -> BlockFactor:
+    """Block LU factorisation, forward sweep in one ``lax.scan``."""
+
+    def body(c_prev, blocks):
+        low, dia, up = blocks
+        inv = inverse_pivoted(dia - matmul(low, c_prev))
+        c = matmul(inv, up)
+        return c, (inv, c)
+
+    n = mat.diag.shape[0]
+    lower = mat.lower.at[0].set(0.0)
+    _, (inv_diag, elim_upper) = lax.scan(body, jnp.zeros_like(mat.diag[0]),
+                                         (lower, mat.diag, mat.upper), length=n)
+    last = mat.last_diag.at[:, :6].add(-matmul(mat.last_lower, elim_upper[-1]))
+    return BlockFactor(lower, inv_diag, elim_upper, mat.last_lower, inverse_pivoted(last))
+
+
+def solve(fac: BlockFactor, rhs: Array, rhs_last: Array) -> tuple[Array, Array]:
+    """Solve with a factor: ``rhs`` (N, 6) for the uniform blocks, ``rhs_last`` (m,).
+
+    Returns the solution in the same layout. Linear in the right-hand side.
+    """
+
+    def forward(g_prev, blocks):
+        low, inv, r = blocks
+        g = matvec(inv, r - matvec(low, g_prev))
+        return g, g
+
+    g_end, g = lax.scan(forward, jnp.zeros_like(rhs[0]), (fac.lower, fac.inv_diag, rhs))
+    x_last = matvec(fac.last_inv_diag, rhs_last - matvec(fac.last_lower, g_end))
+
+    def backward(x_next, blocks):
+        gk, c = blocks
+        x = gk - matvec(c, x_next)
+        return x, x
+
+    _, x = lax.scan(backward, x_last[:6], (g, fac.elim_upper), reverse=True)
+    return x, x_last

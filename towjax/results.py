@@ -1,0 +1,130 @@
+"""Results of a run: arrays, derived quantities, save/load (.npz) and CSV export."""
+
+import dataclasses
+
+import numpy as np
+
+from towjax.frames import tangent
+
+#: Status codes of a step.
+OK, NOT_CONVERGED, SLACK, NON_FINITE = 0, 1, 2, 3
+
+
+@dataclasses.dataclass(frozen=True)
+class Results:
+    """Output of :func:`simulate` as NumPy arrays (SI units).
+
+    Attributes:
+        t: (K,) output times, s (K = outputs + 1, the first is the initial state).
+        y: (K, N+1, 6) node values (T, u, v, w, vt, vp).
+        positions: (K, N+1, 3) node positions, m.
+        z: (K, n_b) terminal unknowns.
+        body_position: (K, 3) body position, m.
+        ship_position: (K, 3) tow point position, m.
+        step_t: (n_steps,) time at the end of each step, s.
+        newton_iterations: (n_steps,) Newton updates per step.
+        newton_residual: (n_steps,) final max |scaled residual| per step.
+        factorizations: (n_steps,) Jacobians formed and factored per step.
+        status: 0 if every step succeeded; else the failure code of the first failure.
+        failure: dict with the time, residual, iterations, node, tension of the first failure.
+        compile_s, run_s: wall time of compilation and of the run, s.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    positions: np.ndarray
+    z: np.ndarray
+    body_position: np.ndarray
+    ship_position: np.ndarray
+    step_t: np.ndarray
+    newton_iterations: np.ndarray
+    newton_residual: np.ndarray
+    factorizations: np.ndarray
+    status: int = OK
+    failure: dict = dataclasses.field(default_factory=dict)
+    compile_s: float = float("nan")
+    run_s: float = float("nan")
+
+    @property
+    def tension(self) -> np.ndarray:
+        return self.y[..., 0]
+
+    @property
+    def top_tension(self) -> np.ndarray:
+        return self.y[:, -1, 0]
+
+    @property
+    def bottom_tension(self) -> np.ndarray:
+        return self.y[:, 0, 0]
+
+    @property
+    def depth(self) -> np.ndarray:
+        """Body depth below the surface (Z), m."""
+        return self.body_position[:, 2]
+
+    @property
+    def layback(self) -> np.ndarray:
+        """Horizontal distance from the ship's tow point to the body, m."""
+        d = self.body_position[:, :2] - self.ship_position[:, :2]
+        return np.hypot(d[:, 0], d[:, 1])
+
+    def angle_below_horizontal(self, node: int) -> np.ndarray:
+        """Cable angle below the horizontal at ``node``, deg (positive: rising to the ship)."""
+        t = np.asarray(tangent(self.y[:, node, 4], self.y[:, node, 5]))
+        return np.degrees(np.arcsin(np.clip(-t[:, 2], -1, 1)))
+
+    def timeseries(self) -> dict[str, np.ndarray]:
+        """The scalar time series written to CSV (one row per output time)."""
+        every = len(self.step_t) // max(len(self.t) - 1, 1)
+        iters = np.concatenate([[0], self.newton_iterations.reshape(-1, every).max(axis=1)]) \
+            if len(self.t) > 1 else np.zeros(1)
+        return {
+            "t_s": self.t, "depth_m": self.depth, "layback_m": self.layback,
+            "top_tension_N": self.top_tension, "bottom_tension_N": self.bottom_tension,
+            "top_angle_deg": self.angle_below_horizontal(-1),
+            "bottom_angle_deg": self.angle_below_horizontal(0),
+            "body_x_m": self.body_position[:, 0], "body_y_m": self.body_position[:, 1],
+            "newton_iterations": iters,
+        }
+
+    def to_csv(self, path) -> None:
+        """Write :meth:`timeseries` as CSV with a header row."""
+        cols = self.timeseries()
+        names = list(cols)
+        data = np.column_stack([cols[k] for k in names])
+        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="",
+                   fmt="%.10g")
+
+    def save(self, path) -> None:
+        """Save all arrays to a compressed ``.npz``."""
+        arrays = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                  if f.name != "failure"}
+        arrays.update({f"failure_{k}": v for k, v in self.failure.items()})
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path) -> "Results":
+        with np.load(path) as f:
+            kw = {k: f[k] for k in f.files if not k.startswith("failure_")}
+            failure = {k[len("failure_"):]: f[k].item() for k in f.files
+                       if k.startswith("failure_")}
+        for k in ("status",):
+            kw[k] = int(kw[k])
+        for k in ("compile_s", "run_s"):
+            kw[k] = float(kw[k])
+        return cls(failure=failure, **kw)
+
+    def summary(self) -> dict:
+        """Scalar summary of the run (JSON-ready)."""
+        return {
+            "t_end_s": float(self.t[-1]), "n_steps": int(len(self.step_t)),
+            "n_segments": int(self.y.shape[1] - 1),
+            "final_depth_m": float(self.depth[-1]), "final_layback_m": float(self.layback[-1]),
+            "max_top_tension_N": float(self.top_tension.max()),
+            "min_bottom_tension_N": float(self.bottom_tension.min()),
+            "newton_mean_iterations": float(self.newton_iterations.mean()),
+            "newton_max_iterations": int(self.newton_iterations.max()),
+            "newton_max_residual": float(self.newton_residual.max()),
+            "factorizations": int(self.factorizations.sum()),
+            "status": int(self.status), "compile_s": self.compile_s, "run_s": self.run_s,
+        }

@@ -1,0 +1,110 @@
+"""Newton's method on the step equations with the structured solve (MODEL.md section 6).
+
+Two variants share one loop:
+
+- full Newton (``reuse_jacobian=False``): the Jacobian is recomputed and factored
+  at every iterate; convergence is quadratic (tested).
+- modified (chord) Newton (``reuse_jacobian=True``, the default for time
+  stepping): the last factor is reused -- across iterations *and* across time
+  steps -- and refreshed only when an iteration contracts the residual by less
+  than ``refresh_ratio`` (or diverges, in which case that iterate is rejected).
+  Forming the Jacobian costs ~14 residual evaluations, so reuse is the main
+  speed lever; the converged solution is the same (same residual, same tol).
+"""
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from jax import Array, lax
+
+from towjax import linalg
+from towjax.system import from_solver_layout
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class NewtonOptions:
+    """Newton iteration controls.
+
+    Attributes:
+        tol: convergence when max |scaled residual| <= tol (dimensionless; the
+            residuals are scaled jumps, see :mod:`towjax.system`).
+        max_iterations: iteration cap (static); a step that hits it unconverged is
+            flagged and reported.
+        reuse_jacobian: chord Newton with a carried factorisation (static).
+        refresh_ratio: refactor when |r_new| > refresh_ratio |r_old|.
+    """
+
+    tol: float = 1e-9
+    max_iterations: int = dataclasses.field(default=12, metadata=dict(static=True))
+    reuse_jacobian: bool = dataclasses.field(default=True, metadata=dict(static=True))
+    refresh_ratio: float = 0.2
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class NewtonResult:
+    y: Array  # (N+1, 6) scaled node unknowns
+    z: Array  # (n_b,) scaled terminal unknowns
+    iterations: Array  # int, Newton updates taken
+    factorizations: Array  # int, Jacobians formed and factored
+    residual: Array  # max |scaled residual| at the returned point
+    converged: Array  # bool
+    history: Array  # (max_iterations + 1,) residual after each update (nan past the end)
+    factor: linalg.BlockFactor  # last factorisation (for reuse in the next solve)
+
+
+def _norm(rhs: Array, rhs_last: Array) -> Array:
+    return jnp.maximum(jnp.max(jnp.abs(rhs)), jnp.max(jnp.abs(rhs_last)))
+
+
+def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess: Array,
+                 options: NewtonOptions, factor: linalg.BlockFactor | None = None,
+                 have_factor: Array | bool = False) -> NewtonResult:
+    """Solve residual(y, z) = 0 by Newton's method from (y_guess, z_guess).
+
+    Args:
+        residual: (y, z) -> (rhs, rhs_last), as :func:`towjax.system.step_residual`.
+        jacobian: (y, z) -> :class:`~towjax.linalg.BlockTridiagonal`.
+        factor: a factorisation to start from (chord Newton); ignored unless
+            ``have_factor``.
+
+    The loop stops at convergence, at ``max_iterations``, or on a non-finite residual.
+    """
+    rhs, rhs_last = residual(y_guess, z_guess)
+    res0 = _norm(rhs, rhs_last)
+    hist0 = jnp.full(options.max_iterations + 1, jnp.nan).at[0].set(res0)
+    if factor is None:  # a placeholder with the right shapes (never used unrefreshed)
+        factor = jax.eval_shape(lambda: linalg.factor(jacobian(y_guess, z_guess)))
+        factor = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), factor)
+        have_factor = False
+    refresh0 = jnp.logical_not(jnp.asarray(have_factor)) | (not options.reuse_jacobian)
+
+    def cond(c):
+        it, res = c[6], c[4]
+        return (res > options.tol) & (it < options.max_iterations) & jnp.isfinite(res)
+
+    def body(c):
+        y, z, rhs, rhs_last, res, fac, it, nfac, refresh, hist = c
+        fac = lax.cond(refresh, lambda: linalg.factor(jacobian(y, z)), lambda: fac)
+        dx, dx_last = linalg.solve(fac, rhs, rhs_last)
+        dy, dz = from_solver_layout(dx, dx_last)
+        y1, z1 = y - dy, z - dz
+        rhs1, rhs_last1 = residual(y1, z1)
+        res1 = _norm(rhs1, rhs_last1)
+        # A stale factor that makes things worse: reject the iterate, refactor.
+        reject = ~refresh & ~(res1 < res)
+        pick = lambda a, b: jnp.where(reject, a, b)  # noqa: E731
+        y, z, rhs, rhs_last, res_new = (pick(y, y1), pick(z, z1), pick(rhs, rhs1),
+                                        pick(rhs_last, rhs_last1), pick(res, res1))
+        refresh_next = reject | (res_new > options.refresh_ratio * res) | (
+            not options.reuse_jacobian)
+        return (y, z, rhs, rhs_last, res_new, fac, it + 1, nfac + refresh.astype(jnp.int32),
+                refresh_next, hist.at[it + 1].set(res_new))
+
+    c0 = (y_guess, z_guess, rhs, rhs_last, res0, factor, jnp.int32(0), jnp.int32(0),
+          refresh0, hist0)
+    y, z, _, _, res, fac, it, nfac, _, hist = lax.while_loop(cond, body, c0)
+    return NewtonResult(y, z, it, nfac, res, (res <= options.tol) & jnp.isfinite(res), hist, fac)

@@ -1,0 +1,200 @@
+"""Steady towing: the initial condition of every run (MODEL.md section 7).
+
+1. The terminal's equilibrium gives the cable-end tension and angles (and Z).
+2. Shooting: with every cable point moving at the ship velocity S and no
+   acceleration, the momentum equations are an ODE in s for (T, vt, vp) (and the
+   position), integrated from the body to the ship with RK4. The ODE's right side
+   is not written again: it is solved from the same residual F of
+   :mod:`towjax.cable` (affine in Y_s) with Y_t = 0.
+3. Newton on the discrete equations of the step with Y^i = Y^{i+1} (the same
+   :func:`towjax.system.step_residual` with ``steady=True``), so a dynamic run
+   started here with nothing changing stays put to round-off.
+
+Currents that vary in space are evaluated at the positions of the previous
+pass; the passes repeat until the positions stop changing.
+"""
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array, lax
+
+from towjax.cable import cable_residual
+from towjax.errors import ConvergenceError, SlackCableError
+from towjax.frames import cable_frame
+from towjax.schemes import BoxScheme, Scheme
+from towjax.solver import NewtonOptions, newton_solve
+from towjax.system import (
+    Scales,
+    State,
+    StepContext,
+    TowSystem,
+    node_positions,
+    step_jacobian,
+    step_residual,
+)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SteadyState:
+    """A steady towed configuration.
+
+    Attributes:
+        state: the :class:`~towjax.system.State` at t = 0 (rates zero).
+        scales: reference magnitudes used by the Newton solves.
+        newton_iterations: Newton updates of the discrete polish.
+        newton_residual: final max |scaled residual|.
+    """
+
+    state: State
+    scales: Scales
+    newton_iterations: Array
+    newton_residual: Array
+
+
+def _ode_rhs(s, x, system: TowSystem, ship_velocity: Array):
+    """d/ds of (T, vt, vp, R) in steady towing, from the momentum rows of F."""
+    del s
+    T, vt, vp, R = x[0], x[1], x[2], x[3:6]
+    D = cable_frame(vt, vp)
+    y = jnp.concatenate([T[None], D.T @ ship_velocity, jnp.stack([vt, vp])])
+    current = system.current.velocity(R, jnp.zeros(()))
+
+    def momentum(d):  # d = (T_s, vt_s, vp_s); the rows are affine in it
+        y_s = jnp.zeros(6).at[jnp.array([0, 4, 5])].set(d)
+        return cable_residual(y, y_s, jnp.zeros(6), current, system.cable, system.water)[3:6]
+
+    base = momentum(jnp.zeros(3))
+    K = jax.jacfwd(momentum)(jnp.zeros(3))
+    d = jnp.linalg.solve(K, -base)
+    stretch = 1.0 + system.cable.strain(T)
+    return jnp.concatenate([d, stretch * D[:, 0]])
+
+
+@partial(jax.jit, static_argnames=("substeps",))
+def shoot(system: TowSystem, end: Array, body_position: Array, ship_velocity: Array,
+          substeps: int = 8) -> Array:
+    """RK4 from the body (s = 0) to the ship; returns (N+1, 6) rows (T, vt, vp, R)."""
+    ds = system.cable.segment_lengths()
+    x0 = jnp.concatenate([end, body_position])
+
+    def segment(x, dsj):
+        h = dsj / substeps
+
+        def rk4(_, x):
+            k1 = _ode_rhs(0.0, x, system, ship_velocity)
+            k2 = _ode_rhs(0.0, x + 0.5 * h * k1, system, ship_velocity)
+            k3 = _ode_rhs(0.0, x + 0.5 * h * k2, system, ship_velocity)
+            k4 = _ode_rhs(0.0, x + h * k3, system, ship_velocity)
+            return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+        x = lax.fori_loop(0, substeps, rk4, x)
+        return x, x
+
+    _, xs = lax.scan(segment, x0, ds)
+    return jnp.concatenate([x0[None], xs], axis=0)
+
+
+def _context(system: TowSystem, scheme: Scheme, old: State, inputs: Array) -> StepContext:
+    """Step context of the steady equations (time differences zero, 1/dt = 0)."""
+    n_lev = len(scheme.weights())
+    t = old.time
+    currents = jax.vmap(lambda r: system.current.velocity(r, t))(old.positions)
+    body = system.terminal.body_position(old.z, old.positions[0])
+    body_current = system.current.velocity(body, t)
+    return StepContext(
+        old=old, inv_dt=jnp.zeros(()), ship_velocity=system.ship.velocity(t),
+        currents=jnp.broadcast_to(currents, (n_lev, *currents.shape)),
+        body_currents=jnp.broadcast_to(body_current, (n_lev, 3)),
+        inputs=jnp.broadcast_to(inputs, (n_lev, *inputs.shape)))
+
+
+@partial(jax.jit, static_argnames=("scheme",))
+def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, scheme: Scheme,
+           options: NewtonOptions):
+    """Newton on the discrete steady equations from ``guess``; returns (state, result)."""
+    ctx = _context(system, scheme, guess, inputs)
+    z_scale, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
+
+    res = newton_solve(
+        lambda xy, xz: step_residual(xy, xz, system, scheme, ctx, scales, steady=True),
+        lambda xy, xz: step_jacobian(xy, xz, system, scheme, ctx, scales, steady=True),
+        guess.y / scales.y(), guess.z / z_scale, options)
+    y, z = res.y * scales.y(), res.z * z_scale
+    state = dataclasses.replace(guess, y=y, z=z,
+                                positions=node_positions(system.cable, y, guess.ship_position))
+    return state, res
+
+
+def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
+                 options: NewtonOptions | None = None, inputs: Array | None = None,
+                 max_passes: int = 8, raise_on_failure: bool = True) -> SteadyState:
+    """Steady towing at t = 0 with the ship velocity S(0).
+
+    Args:
+        system: the towed system.
+        scheme: time scheme whose discrete steady equations are solved (the box
+            scheme and generalized-alpha have the same steady solutions).
+        options: Newton options of the discrete polish.
+        inputs: terminal inputs (e.g. control deflections); none for a point body.
+        max_passes: passes of shooting/polish for currents that vary in space.
+
+    Raises:
+        SlackCableError: the steady tension is not positive somewhere.
+        ConvergenceError: the discrete polish did not converge.
+    """
+    scheme = BoxScheme() if scheme is None else scheme
+    options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
+               if options is None else options)
+    inputs = jnp.zeros(0) if inputs is None else jnp.asarray(inputs, dtype=float)
+    t0 = jnp.zeros(())
+    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
+    S = system.ship.velocity(t0)
+    cable, term = system.cable, system.terminal
+
+    body_pos = ship_pos
+    for _ in range(max_passes):  # fixed point on the body position (currents vary in space)
+        T0, vt0, vp0, z = term.steady_end(S, system.current.velocity(body_pos, t0), inputs,
+                                          system.water)
+        if not float(T0) > 0.0:
+            raise SlackCableError(0.0, 0, float(T0))
+        rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)
+        new_body = ship_pos - rel[-1, 3:6]
+        moved = float(jnp.max(jnp.abs(new_body - body_pos)))
+        body_pos = new_body
+        if moved < 1e-9:
+            break
+    nodes = rel[:, :3]
+    if not np.all(np.isfinite(np.asarray(nodes))) or float(jnp.min(nodes[:, 0])) <= 0.0:
+        j = int(jnp.argmin(jnp.where(jnp.isfinite(nodes[:, 0]), nodes[:, 0], -jnp.inf)))
+        raise SlackCableError(0.0, j, float(nodes[j, 0]))
+
+    D = jax.vmap(cable_frame)(nodes[:, 1], nodes[:, 2])
+    vel = jnp.einsum("nij,i->nj", D, S)
+    y = jnp.concatenate([nodes[:, :1], vel, nodes[:, 1:3]], axis=1)
+    scales = Scales(tension_ref=jnp.max(nodes[:, 0]),
+                    speed_ref=jnp.maximum(jnp.linalg.norm(S), 1.0))
+    state = State(time=t0, y=y, ydot=jnp.zeros_like(y), z=z, zdot=jnp.zeros_like(z),
+                  positions=node_positions(cable, y, ship_pos), ship_position=ship_pos)
+    def currents_at(p):
+        return jax.vmap(lambda r: system.current.velocity(r, t0))(p)
+
+    for _ in range(max_passes):
+        new, res = polish(system, state, scales, inputs, scheme, options)
+        if not bool(res.converged):
+            raise ConvergenceError(0.0, float(res.residual), int(res.iterations),
+                                   what="steady state")
+        change = float(jnp.max(jnp.abs(currents_at(new.positions)
+                                       - currents_at(state.positions))))
+        state = new
+        if change < 1e-13:  # the currents seen by the polish are those of its result
+            break
+    if float(jnp.min(state.y[:, 0])) <= 0.0:
+        j = int(jnp.argmin(state.y[:, 0]))
+        raise SlackCableError(0.0, j, float(state.y[j, 0]))
+    return SteadyState(state=state, scales=scales, newton_iterations=res.iterations,
+                       newton_residual=res.residual)
