@@ -13,6 +13,7 @@ from towjax import _xla  # noqa: F401  (sets XLA CPU options before the backend 
 jax.config.update("jax_enable_x64", True)
 
 from towjax.cable import Cable  # noqa: E402
+from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
 from towjax.currents import UniformCurrent  # noqa: E402
 from towjax.errors import (  # noqa: E402
     ConfigError,
@@ -26,6 +27,7 @@ from towjax.simulation import Results, simulate  # noqa: E402
 from towjax.steady import SteadyState, steady_state  # noqa: E402
 from towjax.system import TowSystem, Water  # noqa: E402
 from towjax.terminals import Anchor, PointBody  # noqa: E402
+from towjax.validation import validate_system  # noqa: E402
 
 __all__ = [
     "Anchor",
@@ -36,6 +38,7 @@ __all__ = [
     "GeneralizedAlpha",
     "PointBody",
     "Results",
+    "RunConfig",
     "ShipMotion",
     "SlackCableError",
     "SteadyState",
@@ -43,7 +46,10 @@ __all__ = [
     "TowjaxError",
     "UniformCurrent",
     "Water",
+    "config_from_dict",
+    "load_config",
     "simulate",
     "steady_state",
+    "validate_system",
 ]
 __version__ = "0.1.0"

@@ -1,0 +1,272 @@
+"""The ``towjax`` command line (console script ``towjax = towjax.cli:main``).
+
+::
+
+    towjax steady CONFIG.toml [--json] [--shape-csv FILE] [--png FILE]
+    towjax run CONFIG.toml --out DIR [--t-end S] [--no-progress] [--gen-alpha RHO]
+    towjax --version
+
+``steady`` prints the steady tow (body depth, layback, top and bottom tension,
+cable angles below the horizontal at both ends); with ``--json`` stdout holds
+exactly one JSON object. ``run`` computes the steady state, runs the simulation
+and writes ``timeseries.csv``, ``summary.json``, ``results.npz`` and two PNG
+figures to DIR. Progress and information go to stderr, results to stdout.
+
+Exit status: 0 on success, 2 for an invalid configuration or command line, 1 when
+the computation fails (no convergence, slack cable, an output that cannot be
+written). Errors are printed as ``towjax: error: <message>``, without a traceback.
+
+This module only parses, calls the library and formats: the physics lives in the
+library (:mod:`towjax.config`, :func:`towjax.steady_state`, :func:`towjax.simulate`,
+:mod:`towjax.postprocess`, :mod:`towjax.plotting`).
+"""
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import towjax
+from towjax.config import RunConfig, load_config, make_scheme
+from towjax.errors import ConfigError, ConvergenceError, SlackCableError, TowjaxError
+from towjax.postprocess import steady_shape, steady_summary
+from towjax.results import OK, SLACK
+
+__all__ = ["build_parser", "main"]
+
+PROG = "towjax"
+
+
+def _info(message: str) -> None:
+    """A progress/information line on stderr (stdout is for results)."""
+    sys.stderr.write(f"{PROG}: {message}\n")
+    sys.stderr.flush()
+
+
+def _jsonable(value: Any) -> Any:
+    """Make ``value`` strict-JSON: NumPy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _table(rows: Sequence[tuple[str, str, str]], title: str | None = None) -> str:
+    """Rows of (label, value, unit), aligned."""
+    wl = max(len(r[0]) for r in rows)
+    wv = max(len(r[1]) for r in rows)
+    lines = [title] if title else []
+    lines += [f"  {label:<{wl}}  {value:>{wv}}  {unit}".rstrip() for label, value, unit in rows]
+    return "\n".join(lines)
+
+
+def _steady_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    return [
+        ("ship speed", f"{s['ship_speed_m_s']:.3f}", "m/s"),
+        ("body depth", f"{s['depth_m']:.2f}", "m"),
+        ("layback", f"{s['layback_m']:.2f}", "m"),
+        ("top tension (ship)", f"{s['top_tension_N']:.1f}", "N"),
+        ("bottom tension (body)", f"{s['bottom_tension_N']:.1f}", "N"),
+        ("top angle", f"{s['top_angle_deg']:.2f}", "deg below horizontal"),
+        ("bottom angle", f"{s['bottom_angle_deg']:.2f}", "deg below horizontal"),
+        ("segments", f"{s['n_segments']:d}", ""),
+    ]
+
+
+def _write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+
+
+def _steady(cfg: RunConfig):
+    """The steady state of ``cfg`` and its summary; logs the wall time to stderr."""
+    n = cfg.system.cable.n_segments
+    _info(f"steady state ({n} segments) ...")
+    t0 = time.perf_counter()
+    steady = towjax.steady_state(cfg.system, scheme=cfg.scheme)
+    wall = time.perf_counter() - t0
+    _info(f"steady state done in {wall:.1f} s "
+          f"({int(steady.newton_iterations)} Newton iterations)")
+    return steady, steady_summary(steady, cfg.system), wall
+
+
+def cmd_steady(args: argparse.Namespace) -> int:
+    """``towjax steady``: print the steady tow of a configuration."""
+    cfg = load_config(args.config)
+    steady, summary, _ = _steady(cfg)
+    if args.shape_csv:
+        _write_csv(Path(args.shape_csv), steady_shape(steady, cfg.system))
+        _info(f"wrote {args.shape_csv}")
+    if args.png:
+        from towjax.plotting import plot_steady_shape, save_figure
+
+        save_figure(plot_steady_shape(steady, cfg.system), args.png, close=True)
+        _info(f"wrote {args.png}")
+    if args.json:
+        print(json.dumps(_jsonable(summary)))
+    else:
+        print(_table(_steady_rows(summary), title=f"Steady tow: {args.config}"))
+    return 0
+
+
+def _raise_for_status(res: towjax.Results) -> None:
+    """The error :func:`towjax.simulate` raises for a failed run (files are written first)."""
+    if res.status == OK:
+        return
+    f = res.failure
+    if res.status == SLACK:
+        raise SlackCableError(f["time"], f["node"], f["tension"])
+    raise ConvergenceError(f["time"], f["residual"], f["iterations"])
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``towjax run``: steady state, simulation, output files."""
+    cfg = load_config(args.config)
+    if args.t_end is not None:
+        cfg = dataclasses.replace(cfg, t_end=args.t_end)
+    if args.gen_alpha is not None:
+        cfg = dataclasses.replace(cfg, scheme=make_scheme(
+            "generalized_alpha", args.gen_alpha, field="--gen-alpha", rho_field="--gen-alpha"))
+    out = args.out if args.out is not None else cfg.output.directory
+    if out is None:
+        raise ConfigError("--out", None, "give --out DIR (or output.directory in the config)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    steady, steady_summary, steady_s = _steady(cfg)
+    n_steps = int(round(cfg.t_end / cfg.dt))
+    _info(f"simulating {cfg.t_end:g} s in {n_steps} steps of {cfg.dt:g} s "
+          f"({cfg.scheme.name} scheme); compiling ...")
+    res = towjax.simulate(cfg.system, steady, dt=cfg.dt, t_end=cfg.t_end,
+                          output_interval=cfg.output_interval, scheme=cfg.scheme,
+                          options=cfg.newton, raise_on_failure=False,
+                          progress=not args.no_progress)
+    _info(f"compile {res.compile_s:.1f} s, run {res.run_s:.1f} s "
+          f"({1e6 * res.run_s / max(n_steps, 1):.0f} us per step)")
+
+    res.to_csv(out / "timeseries.csv")
+    res.save(out / "results.npz")
+    summary = {
+        **res.summary(),
+        "failure": res.failure,
+        "steady": steady_summary,
+        "steady_s": steady_s,
+        "compile_s": res.compile_s,
+        "run_s": res.run_s,
+        "config": str(args.config),
+        "settings": cfg.settings(),
+        "towjax_version": towjax.__version__,
+    }
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+    if cfg.output.plots:
+        from towjax.plotting import plot_cable_snapshots, plot_time_histories, save_figure
+
+        save_figure(plot_time_histories(res), out / "time_histories.png", close=True)
+        save_figure(plot_cable_snapshots(res, times=cfg.output.snapshot_times),
+                    out / "cable_snapshots.png", close=True)
+    _info(f"wrote {out}/")
+
+    s = res.summary()
+    rows = [
+        ("duration", f"{s['t_end_s']:g}", "s"),
+        ("steps", f"{s['n_steps']:d}", f"(dt = {cfg.dt:g} s, {cfg.scheme.name})"),
+        ("segments", f"{s['n_segments']:d}", ""),
+        ("steady depth", f"{steady_summary['depth_m']:.2f}", "m"),
+        ("final depth", f"{s['final_depth_m']:.2f}", "m"),
+        ("final layback", f"{s['final_layback_m']:.2f}", "m"),
+        ("max top tension", f"{s['max_top_tension_N']:.1f}", "N"),
+        ("min bottom tension", f"{s['min_bottom_tension_N']:.1f}", "N"),
+        ("Newton iterations", f"{s['newton_mean_iterations']:.2f}",
+         f"mean per step (max {s['newton_max_iterations']})"),
+        ("compile / run", f"{res.compile_s:.1f} / {res.run_s:.1f}", "s"),
+        ("status", "ok" if res.status == OK else f"FAILED ({res.status})", ""),
+    ]
+    print(_table(rows, title=f"Run: {args.config} -> {out}/"))
+    _raise_for_status(res)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``towjax`` command."""
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="towjax: towed-cable simulator (steady tow and time runs).")
+    parser.add_argument("--version", action="version", version=f"{PROG} {towjax.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("steady", help="compute and print the steady tow of a configuration",
+                       description="Compute the steady tow of CONFIG.toml and print body "
+                       "depth, layback, tensions and cable angles.")
+    p.add_argument("config", metavar="CONFIG.toml", help="run configuration (TOML)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (and nothing else) on stdout")
+    p.add_argument("--shape-csv", metavar="FILE",
+                   help="write the node-by-node steady shape as CSV")
+    p.add_argument("--png", metavar="FILE", help="save a figure of the steady shape")
+    p.set_defaults(func=cmd_steady)
+
+    p = sub.add_parser("run", help="steady state, then a time-domain run with output files",
+                       description="Compute the steady state of CONFIG.toml, simulate, and "
+                       "write timeseries.csv, summary.json, results.npz and PNG figures.")
+    p.add_argument("config", metavar="CONFIG.toml", help="run configuration (TOML)")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory (default: output.directory of the config)")
+    p.add_argument("--t-end", type=float, metavar="S",
+                   help="duration in s (overrides simulation.t_end)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--gen-alpha", type=float, metavar="RHO",
+                   help="use the generalized-alpha scheme with rho_inf = RHO in [0, 1]")
+    p.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``towjax`` command; returns the exit status.
+
+    Args:
+        argv: arguments without the program name (default: ``sys.argv[1:]``).
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return args.func(args)
+    except (ConfigError, FileNotFoundError) as exc:
+        _error(exc)
+        return 2
+    except (TowjaxError, OSError) as exc:
+        _error(exc)
+        return 1
+    except KeyboardInterrupt:
+        sys.stderr.write(f"\n{PROG}: interrupted\n")
+        return 130
+
+
+def _error(exc: BaseException) -> None:
+    if isinstance(exc, OSError) and exc.filename is not None:
+        message = f"{exc.strerror or exc}: {exc.filename}"
+    else:
+        message = str(exc)
+    sys.stderr.write(f"{PROG}: error: {message}\n")
+    sys.stderr.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,172 @@
+"""Matplotlib figures of steady states and runs.
+
+matplotlib is imported inside the functions, so ``import towjax`` stays light. On
+a machine without a display (and with no backend chosen by ``MPLBACKEND`` or an
+earlier ``import matplotlib.pyplot``) the non-interactive Agg backend is used.
+
+Axes: horizontal distance from the ship's tow point (m) against depth (m, Z down,
+drawn increasing downward); see :mod:`towjax.postprocess` for the definitions.
+Every function returns the :class:`matplotlib.figure.Figure` it drew on.
+"""
+
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from towjax.postprocess import horizontal_distance, steady_shape, steady_summary
+
+__all__ = ["plot_cable_snapshots", "plot_steady_shape", "plot_time_histories", "save_figure"]
+
+
+def _pyplot():
+    """matplotlib.pyplot, with the Agg backend where there is no display."""
+    import matplotlib
+
+    headless = sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if headless and "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _snapshot_indices(t: np.ndarray, times: Sequence[float] | None, count: int = 6
+                      ) -> list[int]:
+    """Indices of the output times nearest to ``times`` (default: ``count`` evenly spaced)."""
+    if times is None:
+        idx = np.unique(np.round(np.linspace(0, len(t) - 1, min(count, len(t)))).astype(int))
+    else:
+        idx = [int(np.argmin(np.abs(t - float(s)))) for s in times]
+    return list(dict.fromkeys(int(i) for i in idx))
+
+
+def _depth_axis(ax) -> None:
+    if not ax.yaxis_inverted():
+        ax.invert_yaxis()
+
+
+def plot_cable_snapshots(results: Any, times: Sequence[float] | None = None, ax: Any = None):
+    """Cable shapes at several times: horizontal distance from the tow point vs depth.
+
+    Args:
+        results: :class:`~towjax.results.Results` of a run.
+        times: times (s) to draw; each is drawn at the nearest output time
+            (default: six evenly spaced output times, first and last included).
+        ax: axes to draw on (default: a new figure).
+
+    Returns:
+        The figure.
+    """
+    plt = _pyplot()
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
+    t = np.asarray(results.t)
+    pos = np.asarray(results.positions)
+    ship = np.asarray(results.ship_position)
+    cmap = plt.get_cmap("viridis")
+    idx = _snapshot_indices(t, times)
+    for n, k in enumerate(idx):
+        x = horizontal_distance(pos[k], ship[k])
+        colour = cmap(n / max(len(idx) - 1, 1))
+        ax.plot(x, pos[k, :, 2], color=colour, label=f"t = {t[k]:g} s")
+        ax.plot(x[0], pos[k, 0, 2], "o", color=colour, ms=5)
+    _depth_axis(ax)
+    ax.set_xlabel("horizontal distance from tow point (m)")
+    ax.set_ylabel("depth (m)")
+    ax.set_title("Cable shape (dot: body end)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax.figure
+
+
+def plot_time_histories(results: Any, fig: Any = None):
+    """Body depth, layback, top and bottom tension and Newton iterations vs time.
+
+    Args:
+        results: :class:`~towjax.results.Results` of a run.
+        fig: an empty figure to draw on (default: a new one).
+
+    Returns:
+        The figure (four panels with a shared time axis, s).
+    """
+    plt = _pyplot()
+    if fig is None:
+        fig = plt.figure(figsize=(8, 9), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True)
+    t = np.asarray(results.t)
+    axes[0].plot(t, results.depth, color="C0")
+    axes[0].set_ylabel("body depth (m)")
+    _depth_axis(axes[0])
+    axes[1].plot(t, results.layback, color="C1")
+    axes[1].set_ylabel("layback (m)")
+    axes[2].plot(t, np.asarray(results.top_tension) / 1e3, color="C3", label="top (ship)")
+    axes[2].plot(t, np.asarray(results.bottom_tension) / 1e3, color="C2", label="bottom (body)")
+    axes[2].set_ylabel("tension (kN)")
+    axes[2].legend(fontsize="small")
+    axes[3].plot(np.asarray(results.step_t), np.asarray(results.newton_iterations),
+                 drawstyle="steps-post", color="C4", lw=0.8)
+    axes[3].set_ylabel("Newton iterations\nper step")
+    axes[3].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig
+
+
+def plot_steady_shape(steady_state: Any, system: Any, fig: Any = None):
+    """A steady state: the cable shape (horizontal distance vs depth) and the
+    tension along the cable.
+
+    Args:
+        steady_state: :class:`~towjax.steady.SteadyState`.
+        system: the :class:`~towjax.system.TowSystem` it belongs to.
+        fig: an empty figure to draw on (default: a new one).
+
+    Returns:
+        The figure.
+    """
+    plt = _pyplot()
+    if fig is None:
+        fig = plt.figure(figsize=(10, 4.5), layout="constrained")
+    ax_shape, ax_tension = fig.subplots(1, 2, width_ratios=[3, 2])
+    shape = steady_shape(steady_state, system)
+    summ = steady_summary(steady_state, system)
+    ax_shape.plot(shape["horizontal_distance_m"], shape["depth_m"], color="C0")
+    ax_shape.plot(shape["horizontal_distance_m"][0], shape["depth_m"][0], "o", color="C0")
+    ax_shape.plot([0.0], [shape["depth_m"][-1]], "v", color="k", label="tow point")
+    _depth_axis(ax_shape)
+    ax_shape.set_xlabel("horizontal distance from tow point (m)")
+    ax_shape.set_ylabel("depth (m)")
+    ax_shape.set_title(f"Steady tow at {summ['ship_speed_m_s']:.3g} m/s: depth "
+                       f"{summ['depth_m']:.1f} m, layback {summ['layback_m']:.1f} m",
+                       fontsize="medium")
+    ax_shape.legend(fontsize="small")
+    ax_tension.plot(shape["s_m"], shape["tension_N"] / 1e3, color="C3")
+    ax_tension.set_xlabel("arc length from the body (m)")
+    ax_tension.set_ylabel("tension (kN)")
+    for ax in (ax_shape, ax_tension):
+        ax.grid(True, alpha=0.3)
+    return fig
+
+
+def save_figure(fig: Any, path: str | os.PathLike, *, dpi: int = 150, close: bool = False
+                ) -> Path:
+    """Save ``fig`` to ``path`` (format from the suffix; parent folders created).
+
+    Args:
+        dpi: resolution of raster formats, dots per inch.
+        close: close the figure afterwards (frees its memory in pyplot).
+
+    Returns:
+        The path written.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=dpi)
+    if close:
+        _pyplot().close(fig)
+    return p
