@@ -35,9 +35,9 @@ import numpy as np
 
 import towjax
 from towjax.config import RunConfig, load_config, make_scheme
-from towjax.errors import ConfigError, ConvergenceError, SlackCableError, TowjaxError
+from towjax.errors import ConfigError, TowjaxError
 from towjax.postprocess import steady_shape, steady_summary
-from towjax.results import OK, SLACK
+from towjax.results import OK
 
 __all__ = ["build_parser", "main"]
 
@@ -125,16 +125,6 @@ def cmd_steady(args: argparse.Namespace) -> int:
     return 0
 
 
-def _raise_for_status(res: towjax.Results) -> None:
-    """The error :func:`towjax.simulate` raises for a failed run (files are written first)."""
-    if res.status == OK:
-        return
-    f = res.failure
-    if res.status == SLACK:
-        raise SlackCableError(f["time"], f["node"], f["tension"])
-    raise ConvergenceError(f["time"], f["residual"], f["iterations"])
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     """``towjax run``: steady state, simulation, output files."""
     cfg = load_config(args.config)
@@ -198,7 +188,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         ("status", "ok" if res.status == OK else f"FAILED ({res.status})", ""),
     ]
     print(_table(rows, title=f"Run: {args.config} -> {out}/"))
-    _raise_for_status(res)
+    res.raise_for_status()
     return 0
 
 

@@ -32,20 +32,24 @@ def matvec(a: Array, x: Array) -> Array:
 def inverse_pivoted(a: Array) -> Array:
     """Inverse of a small square matrix by Gauss-Jordan with partial pivoting.
 
-    Unrolled over the (static, small) dimension; no LAPACK call. A singular
-    matrix gives non-finite entries, which the Newton solver reports.
+    A rolled ``fori_loop`` over the columns (small compiled program); no LAPACK
+    call. A singular matrix gives non-finite entries, which Newton reports.
     """
     n = a.shape[-1]
-    m = jnp.concatenate([a, jnp.eye(n, dtype=a.dtype)], axis=-1)
     rows = jnp.arange(n)
-    for c in range(n):
-        score = jnp.where(rows >= c, jnp.abs(m[:, c]), -1.0)
-        p = jnp.argmax(score)
-        row_c, row_p = m[c], m[p]
+
+    def eliminate(c, m):
+        col = lax.dynamic_index_in_dim(m, c, axis=1, keepdims=False)
+        p = jnp.argmax(jnp.where(rows >= c, jnp.abs(col), -1.0))
+        row_c = lax.dynamic_index_in_dim(m, c, axis=0, keepdims=False)
+        row_p = lax.dynamic_index_in_dim(m, p, axis=0, keepdims=False)
         m = jnp.where((rows == c)[:, None], row_p, jnp.where((rows == p)[:, None], row_c, m))
-        pivot_row = m[c] / m[c, c]
-        m = jnp.where((rows == c)[:, None], pivot_row, m - m[:, c:c + 1] * pivot_row)
-    return m[:, n:]
+        pivot_row = row_p / row_p[c]
+        col = lax.dynamic_index_in_dim(m, c, axis=1, keepdims=True)
+        return jnp.where((rows == c)[:, None], pivot_row, m - col * pivot_row)
+
+    m = jnp.concatenate([a, jnp.eye(n, dtype=a.dtype)], axis=-1)
+    return lax.fori_loop(0, n, eliminate, m)[:, n:]
 
 
 @jax.tree_util.register_dataclass

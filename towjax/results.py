@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 
+from towjax.errors import ConvergenceError, SlackCableError
 from towjax.frames import tangent
 
 #: Status codes of a step.
@@ -113,6 +114,15 @@ class Results:
         for k in ("compile_s", "run_s"):
             kw[k] = float(kw[k])
         return cls(failure=failure, **kw)
+
+    def raise_for_status(self) -> None:
+        """Raise the first failed step's error, if any (SlackCableError, ConvergenceError)."""
+        if self.status == OK:
+            return
+        f = self.failure
+        if self.status == SLACK:
+            raise SlackCableError(f["time"], f["node"], f["tension"])
+        raise ConvergenceError(f["time"], f["residual"], f["iterations"])
 
     def summary(self) -> dict:
         """Scalar summary of the run (JSON-ready)."""

@@ -23,6 +23,8 @@ import dataclasses
 import jax
 from jax import Array
 
+from towjax.errors import ConfigError
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +62,7 @@ class GeneralizedAlpha:
 
     def __post_init__(self):
         if not 0.0 <= float(self.rho_inf) <= 1.0:
-            raise ValueError(f"rho_inf = {self.rho_inf!r} is invalid: must lie in [0, 1]")
+            raise ConfigError("rho_inf", self.rho_inf, "must lie in [0, 1]")
 
     @property
     def alpha_m(self) -> float:

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from towjax.errors import ConfigError, ConvergenceError, SlackCableError
+from towjax.errors import ConfigError
 from towjax.linalg import BlockFactor, factor
 from towjax.results import NON_FINITE, NOT_CONVERGED, OK, SLACK, Results  # noqa: F401
 from towjax.schemes import BoxScheme, Scheme
@@ -32,6 +32,7 @@ from towjax.system import (
     step_jacobian,
     step_residual,
 )
+from towjax.validation import validate_system
 
 
 def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array, inputs: Array
@@ -83,7 +84,7 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
 
 @partial(jax.jit, static_argnames=("scheme", "n_out", "every", "progress"))
 def _run(system, state0, scales, dt, inputs, options, scheme, n_out, every, progress):
-    def one(carry, _):
+    def one(carry, k):
         old, fac, have_fac, status, fail = carry
         new, st, fac = step(system, scheme, options, scales, old, dt, inputs, fac, have_fac)
         bad = (status == OK) & (st["status"] != OK)
@@ -95,13 +96,13 @@ def _run(system, state0, scales, dt, inputs, options, scheme, n_out, every, prog
         # After a failure the state is frozen (outputs stay finite and flagged).
         keep = status != OK
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), old, new)
-        new = dataclasses.replace(new, time=old.time + dt)
+        new = dataclasses.replace(new, time=state0.time + (k + 1) * dt)  # no round-off drift
         have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
         return (new, fac, have_fac, status, fail), (st["iterations"], st["residual"],
                                                      st["factorizations"])
 
     def chunk(carry, k):
-        carry, stats = lax.scan(one, carry, None, length=every)
+        carry, stats = lax.scan(one, carry, k * every + jnp.arange(every))
         if progress:
             jax.debug.callback(_progress_print, k + 1, n_out, carry[0].time)
         return carry, (carry[0], stats)
@@ -160,6 +161,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
             the first failed step (else return the results, flagged, state frozen).
         progress: print a progress bar to stderr.
     """
+    validate_system(system)
     dt = _check_positive("dt", dt)
     t_end = _check_positive("t_end", t_end)
     output_interval = dt if output_interval is None else _check_positive(
@@ -203,8 +205,6 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         newton_residual=np.asarray(stats[1]).reshape(-1),
         factorizations=np.asarray(stats[2]).reshape(-1),
         status=status, failure=failure, compile_s=t1 - t0, run_s=t2 - t1)
-    if raise_on_failure and status != OK:
-        if status == SLACK:
-            raise SlackCableError(failure["time"], failure["node"], failure["tension"])
-        raise ConvergenceError(failure["time"], failure["residual"], failure["iterations"])
+    if raise_on_failure:
+        res.raise_for_status()
     return res

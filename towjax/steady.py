@@ -36,6 +36,7 @@ from towjax.system import (
     step_jacobian,
     step_residual,
 )
+from towjax.validation import validate_system
 
 
 @jax.tree_util.register_dataclass
@@ -144,9 +145,11 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
         max_passes: passes of shooting/polish for currents that vary in space.
 
     Raises:
+        ConfigError: an invalid system description (names the field).
         SlackCableError: the steady tension is not positive somewhere.
         ConvergenceError: the discrete polish did not converge.
     """
+    validate_system(system)
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)

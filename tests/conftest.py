@@ -1,0 +1,38 @@
+"""Shared fixtures: systems and compiled runs are built once per session."""
+
+import numpy as np
+import pytest
+
+import towjax as tj
+from towjax import postprocess
+
+
+def sphere_system(n_segments: int = 100, ship: tj.ShipMotion | None = None,
+                  current=None, grid_ratio: float = 1.0) -> tj.TowSystem:
+    """The sphere tow of examples/sphere_tow.toml (issue #2, item 9)."""
+    return tj.TowSystem(
+        cable=tj.Cable(length=600.0, diameter=0.015, mass_per_length=2.5, EA=1.0e7, Cdn=1.5,
+                       Cdt=0.01, Ca_normal=1.0, Ca_tangential=0.0, n_segments=n_segments,
+                       grid_ratio=grid_ratio),
+        terminal=tj.PointBody(mass=530.0, volume=4.0 / 3.0 * np.pi * 0.4**3,
+                              added_mass_coeff=0.5, drag_coeff=0.5, ref_area=np.pi * 0.4**2),
+        ship=tj.ShipMotion.constant(3.14) if ship is None else ship,
+        water=tj.Water(1025.0, 9.81),
+        current=tj.UniformCurrent() if current is None else current,
+    )
+
+
+SPHERE_REFERENCE_ARGS = dict(
+    length=600.0, diameter=0.015, mass_per_length=2.5, EA=1.0e7, Cdn=1.5, Cdt=0.01, rho=1025.0,
+    g=9.81, body_mass=530.0, body_volume=4.0 / 3.0 * np.pi * 0.4**3, body_Cd=0.5,
+    body_area=np.pi * 0.4**2)
+
+
+def steady_summary(ss: tj.SteadyState, system: tj.TowSystem) -> dict:
+    return postprocess.steady_summary(ss, system)
+
+
+@pytest.fixture(scope="session")
+def sphere50():
+    system = sphere_system(50)
+    return system, tj.steady_state(system)

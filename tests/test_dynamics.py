@@ -1,0 +1,103 @@
+"""Dynamic runs: steady start stays put, time-convergence order, a 3-D turn, failures."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import sphere_system
+
+import towjax as tj
+
+
+@pytest.mark.parametrize("scheme", [tj.BoxScheme(), tj.GeneralizedAlpha(0.5)],
+                         ids=["box", "genalpha"])
+def test_steady_start_stays_put(sphere50, scheme):
+    system, ss = sphere50
+    r = tj.simulate(system, ss, dt=0.1, t_end=300.0, output_interval=10.0, scheme=scheme)
+    assert np.max(np.abs(r.depth - r.depth[0])) < 1e-6
+    assert np.max(np.abs(r.layback - r.layback[0])) < 1e-6
+    assert np.max(np.abs(r.top_tension - r.top_tension[0])) < 1e-6 * r.top_tension[0]
+    assert r.status == 0
+
+
+@pytest.mark.parametrize("scheme", [tj.BoxScheme(), tj.GeneralizedAlpha(0.5)],
+                         ids=["box", "genalpha"])
+def test_time_convergence_order(scheme):
+    """Response to a smooth (cosine) speed change, 3.14 -> 2.5 m/s over 2..12 s:
+    the body depth and layback at t = 24 s converge at order ~2 in dt.
+
+    (Tension also carries the ringing of axial modes, c = sqrt(EA/m) ~ 2000 m/s, which
+    dt >= 0.1 s does not resolve on 30 m segments; it converges only once dt < ds/c.
+    That ringing is what generalized-alpha damps, see test_waves.py.)"""
+    ship = tj.ShipMotion(speed_times=jnp.array([2.0, 12.0]), speeds=jnp.array([3.14, 2.5]),
+                         shape="cosine")
+    system = sphere_system(20, ship=ship)
+    ss = tj.steady_state(system)
+    opts = tj.solver.NewtonOptions(tol=1e-12, max_iterations=30)
+    out = []
+    for dt in (0.4, 0.2, 0.1):
+        r = tj.simulate(system, ss, dt=dt, t_end=24.0, output_interval=2.0, scheme=scheme,
+                        options=opts)
+        out.append(np.array([r.depth[-1], r.layback[-1]]))
+    out = np.array(out)
+    orders = np.log2(np.abs(out[0] - out[1]) / np.abs(out[1] - out[2]))
+    assert np.all((orders > 1.8) & (orders < 2.2)), (out, orders)
+    # the response is not trivially small
+    assert abs(out[-1, 0] - float(ss.state.positions[0, 2])) > 5.0
+
+
+def test_turning_circle_is_three_dimensional():
+    """Ship on a starboard circle of radius 400 m at 3.14 m/s."""
+    radius, speed = 400.0, 3.14
+    ship = tj.ShipMotion.turn(speed, turn_rate=speed / radius, start=0.0, end=2000.0)
+    system = sphere_system(30, ship=ship)
+    ss = tj.steady_state(system)
+    r = tj.simulate(system, ss, dt=0.5, t_end=1200.0, output_interval=10.0)
+    # ship's circle: centre (0, R) for a starboard turn from heading 0 at the origin
+    centre = np.array([0.0, radius])
+    ship_r = np.hypot(*(r.ship_position[:, :2] - centre).T)
+    assert np.allclose(ship_r, radius, rtol=1e-3)
+    late = r.t > 800.0
+    body_r = np.hypot(*(r.body_position[late, :2] - centre).T)
+    assert np.all(body_r < radius - 50.0), body_r  # the body cuts inside the ship's circle
+    vp = r.y[late][..., 5]
+    assert np.max(np.abs(vp)) > 0.05  # the cable leaves the X-Z plane
+    # the body moves more slowly on the smaller circle: less drag, it sinks deeper
+    assert np.all(r.depth[late] > r.depth[0] + 5.0)
+    assert r.status == 0
+
+
+def test_nonconvergence_raises_with_time_and_residual(sphere50):
+    system, ss = sphere50
+    ship = tj.ShipMotion(speed_times=jnp.array([1.0, 2.0]), speeds=jnp.array([3.14, 2.0]))
+    system = tj.TowSystem(system.cable, system.terminal, ship, system.water, system.current)
+    opts = tj.solver.NewtonOptions(tol=1e-12, max_iterations=1, reuse_jacobian=False)
+    with pytest.raises(tj.ConvergenceError) as err:
+        tj.simulate(system, ss, dt=0.1, t_end=5.0, options=opts)
+    assert 1.0 < err.value.time <= 2.1 and err.value.residual > 1e-12
+    assert "t = " in str(err.value)
+    # asked not to raise: flagged, frozen, finite
+    r = tj.simulate(system, ss, dt=0.1, t_end=5.0, options=opts, raise_on_failure=False)
+    assert r.status != 0 and np.isfinite(r.y).all()
+    assert r.failure["time"] == pytest.approx(err.value.time)
+
+
+def test_slack_cable_raises_not_nan():
+    """A light body and a ship that backs up: the cable goes slack."""
+    system = sphere_system(20)
+    body = tj.PointBody(mass=60.0, volume=0.05, added_mass_coeff=0.5, drag_coeff=0.5,
+                        ref_area=0.2)
+    ship = tj.ShipMotion(speed_times=jnp.array([1.0, 3.0]), speeds=jnp.array([3.14, -3.0]))
+    system = tj.TowSystem(system.cable, body, ship, system.water, system.current)
+    ss = tj.steady_state(system)
+    with pytest.raises(tj.SlackCableError) as err:
+        tj.simulate(system, ss, dt=0.1, t_end=30.0)
+    assert err.value.tension <= 0.0 and err.value.time > 1.0
+
+
+def test_slack_steady_state_raises():
+    """A neutrally buoyant body towed at zero speed pulls on nothing."""
+    system = sphere_system(20, ship=tj.ShipMotion.constant(0.0))
+    body = tj.PointBody(mass=1025.0 * 0.5, volume=0.5)
+    system = tj.TowSystem(system.cable, body, system.ship, system.water, system.current)
+    with pytest.raises(tj.SlackCableError):
+        tj.steady_state(system)
