@@ -12,6 +12,7 @@ from towjax import _xla  # noqa: F401  (sets XLA CPU options before the backend 
 
 jax.config.update("jax_enable_x64", True)
 
+from towjax import presets  # noqa: E402
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
 from towjax.currents import UniformCurrent  # noqa: E402
@@ -21,6 +22,7 @@ from towjax.errors import (  # noqa: E402
     SlackCableError,
     TowjaxError,
 )
+from towjax.schedules import Schedule  # noqa: E402
 from towjax.schemes import BoxScheme, GeneralizedAlpha  # noqa: E402
 from towjax.ship import ShipMotion  # noqa: E402
 from towjax.simulation import Results, simulate  # noqa: E402
@@ -28,11 +30,16 @@ from towjax.steady import SteadyState, steady_state  # noqa: E402
 from towjax.system import TowSystem, Water  # noqa: E402
 from towjax.terminals import Anchor, PointBody  # noqa: E402
 from towjax.validation import validate_system  # noqa: E402
+from towjax.vehicle import Fin, Vehicle  # noqa: E402
 
 __all__ = [
     "Anchor",
     "BoxScheme",
     "Cable",
+    "Fin",
+    "Schedule",
+    "Vehicle",
+    "presets",
     "ConfigError",
     "ConvergenceError",
     "GeneralizedAlpha",

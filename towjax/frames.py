@@ -40,3 +40,29 @@ def angles_from_tangent(t: Array) -> tuple[Array, Array]:
     vp = jnp.arcsin(jnp.clip(t[1], -1.0, 1.0))
     vt = jnp.arctan2(-t[2], t[0])
     return vt, vp
+
+
+def skew(a: Array) -> Array:
+    """S(a): the cross-product matrix, S(a) b = a x b."""
+    z = jnp.zeros_like(a[0])
+    return jnp.array([[z, -a[2], a[1]], [a[2], z, -a[0]], [-a[1], a[0], z]])
+
+
+def euler_matrix(phi: Array, theta: Array, psi: Array) -> Array:
+    """The paper's [E](phi, theta, psi), z-y-x Euler angles (rad): maps inertial
+    components to body components, v_body = E v_inertial (E^T maps back)."""
+    cf, sf, ct, st, cp, sp = (jnp.cos(phi), jnp.sin(phi), jnp.cos(theta), jnp.sin(theta),
+                              jnp.cos(psi), jnp.sin(psi))
+    return jnp.array([
+        [ct * cp, ct * sp, -st],
+        [sf * st * cp - cf * sp, cf * cp + sf * st * sp, sf * ct],
+        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct],
+    ])
+
+
+def euler_rates(angles: Array, omega: Array) -> Array:
+    """Euler-angle rates (paper Eqs. 13-15) from body rates omega = (p, q, r), rad/s."""
+    phi, theta = angles[0], angles[1]
+    p, q, r = omega
+    sf, cf, tt, ct = jnp.sin(phi), jnp.cos(phi), jnp.tan(theta), jnp.cos(theta)
+    return jnp.stack([p + q * sf * tt + r * cf * tt, q * cf - r * sf, (q * sf + r * cf) / ct])

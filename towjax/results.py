@@ -26,6 +26,8 @@ class Results:
         newton_iterations: (n_steps,) Newton updates per step.
         newton_residual: (n_steps,) final max |scaled residual| per step.
         factorizations: (n_steps,) Jacobians formed and factored per step.
+        inputs: (K, n_inputs) terminal inputs at the output times (e.g. deflections, rad).
+        extra: named (K,) outputs of the terminal (e.g. pitch_deg, delta_main_deg).
         status: 0 if every step succeeded; else the failure code of the first failure.
         failure: dict with the time, residual, iterations, node, tension of the first failure.
         compile_s, run_s: wall time of compilation and of the run, s.
@@ -41,6 +43,8 @@ class Results:
     newton_iterations: np.ndarray
     newton_residual: np.ndarray
     factorizations: np.ndarray
+    inputs: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+    extra: dict = dataclasses.field(default_factory=dict)
     status: int = OK
     failure: dict = dataclasses.field(default_factory=dict)
     compile_s: float = float("nan")
@@ -85,6 +89,7 @@ class Results:
             "top_angle_deg": self.angle_below_horizontal(-1),
             "bottom_angle_deg": self.angle_below_horizontal(0),
             "body_x_m": self.body_position[:, 0], "body_y_m": self.body_position[:, 1],
+            **self.extra,
             "newton_iterations": iters,
         }
 
@@ -99,16 +104,18 @@ class Results:
     def save(self, path) -> None:
         """Save all arrays to a compressed ``.npz``."""
         arrays = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                  if f.name != "failure"}
+                  if f.name not in ("failure", "extra")}
         arrays.update({f"failure_{k}": v for k, v in self.failure.items()})
+        arrays.update({f"extra_{k}": v for k, v in self.extra.items()})
         np.savez_compressed(path, **arrays)
 
     @classmethod
     def load(cls, path) -> "Results":
         with np.load(path) as f:
-            kw = {k: f[k] for k in f.files if not k.startswith("failure_")}
+            kw = {k: f[k] for k in f.files if not k.startswith(("failure_", "extra_"))}
             failure = {k[len("failure_"):]: f[k].item() for k in f.files
                        if k.startswith("failure_")}
+            kw["extra"] = {k[len("extra_"):]: f[k] for k in f.files if k.startswith("extra_")}
         for k in ("status",):
             kw[k] = int(kw[k])
         for k in ("compile_s", "run_s"):
@@ -136,5 +143,7 @@ class Results:
             "newton_max_iterations": int(self.newton_iterations.max()),
             "newton_max_residual": float(self.newton_residual.max()),
             "factorizations": int(self.factorizations.sum()),
+            **{f"final_{k}": float(v[-1]) for k, v in self.extra.items()},
+            **{f"max_abs_{k}": float(np.max(np.abs(v))) for k, v in self.extra.items()},
             "status": int(self.status), "compile_s": self.compile_s, "run_s": self.run_s,
         }

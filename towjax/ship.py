@@ -11,19 +11,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-
-def _interp(t: Array, knots: Array, values: Array, shape: str) -> Array:
-    """Schedule value at time t: linear or cosine blend between knots, constant outside."""
-    knots = jnp.atleast_1d(knots)
-    values = jnp.atleast_1d(values)
-    if knots.shape[0] == 1:
-        return values[0] + 0.0 * t
-    k = jnp.clip(jnp.searchsorted(knots, t, side="right") - 1, 0, knots.shape[0] - 2)
-    t0, t1 = knots[k], knots[k + 1]
-    tau = jnp.clip((t - t0) / (t1 - t0), 0.0, 1.0)
-    if shape == "cosine":
-        tau = 0.5 * (1.0 - jnp.cos(jnp.pi * tau))
-    return values[k] + tau * (values[k + 1] - values[k])
+from towjax.schedules import interpolate
 
 
 @jax.tree_util.register_dataclass
@@ -63,10 +51,10 @@ class ShipMotion:
                    headings=jnp.array([heading, heading + turn_rate * (end - start)]))
 
     def speed(self, t: Array) -> Array:
-        return _interp(t, self.speed_times, self.speeds, self.shape)
+        return interpolate(t, self.speed_times, self.speeds, self.shape)
 
     def heading(self, t: Array) -> Array:
-        return _interp(t, self.heading_times, self.headings, self.shape)
+        return interpolate(t, self.heading_times, self.headings, self.shape)
 
     def velocity(self, t: Array) -> Array:
         """S(t): tow-point velocity, inertial (X, Y, Z-down) components, m/s."""

@@ -20,6 +20,7 @@ from jax import Array, lax
 from towjax.errors import ConfigError
 from towjax.linalg import BlockFactor, factor
 from towjax.results import NON_FINITE, NOT_CONVERGED, OK, SLACK, Results  # noqa: F401
+from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, newton_solve
 from towjax.steady import SteadyState
@@ -35,8 +36,8 @@ from towjax.system import (
 from towjax.validation import validate_system
 
 
-def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array, inputs: Array
-                  ) -> StepContext:
+def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array,
+                  inputs: Schedule) -> StepContext:
     offsets = scheme.time_offsets()
     times = jnp.stack([old.time + off * dt for off in offsets])
     currents = jax.vmap(lambda t: jax.vmap(lambda r: system.current.velocity(r, t))(
@@ -45,11 +46,11 @@ def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array, inpu
     body_currents = jax.vmap(lambda t: system.current.velocity(body, t))(times)
     return StepContext(old=old, inv_dt=1.0 / dt, ship_velocity=system.ship.velocity(old.time + dt),
                        currents=currents, body_currents=body_currents,
-                       inputs=jnp.broadcast_to(inputs, (len(offsets), *inputs.shape)))
+                       inputs=jax.vmap(inputs.at)(times))
 
 
 def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scales,
-         old: State, dt: Array, inputs: Array, factor: BlockFactor | None = None,
+         old: State, dt: Array, inputs: Schedule, factor: BlockFactor | None = None,
          have_factor: Array | bool = False) -> tuple[State, dict, BlockFactor]:
     """Advance one time step of size dt (s).
 
@@ -117,7 +118,7 @@ def _run(system, state0, scales, dt, inputs, options, scheme, n_out, every, prog
 
 
 def factor_of(system: TowSystem, scheme: Scheme, scales: Scales, old: State, dt: Array,
-              inputs: Array) -> BlockFactor:
+              inputs: Schedule) -> BlockFactor:
     """Factorised step Jacobian at the predictor of the step from ``old`` (shape template)."""
     ctx = _step_context(system, scheme, old, dt, inputs)
     z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
@@ -156,7 +157,9 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         output_interval: spacing of stored snapshots, s (a multiple of dt; default dt).
         scheme: :class:`BoxScheme` (default) or :class:`GeneralizedAlpha`.
         options: Newton options.
-        inputs: constant terminal inputs (e.g. control deflections), if any.
+        inputs: terminal inputs (e.g. control deflections in rad, in the order of
+            ``Vehicle.control_names``): an array (constant) or a
+            :class:`~towjax.schedules.Schedule` (a function of time).
         raise_on_failure: raise :class:`ConvergenceError` / :class:`SlackCableError` on
             the first failed step (else return the results, flagged, state frozen).
         progress: print a progress bar to stderr.
@@ -175,7 +178,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
                           f"must be a whole multiple of output_interval = {output_interval}")
     scheme = BoxScheme() if scheme is None else scheme
     options = NewtonOptions() if options is None else options
-    inputs = jnp.zeros(0) if inputs is None else jnp.asarray(inputs, dtype=float)
+    inputs = as_schedule(inputs)
     state0 = initial.state
     args = (system, state0, initial.scales, jnp.asarray(dt), inputs, options)
     kw = dict(scheme=scheme, n_out=n_out, every=every, progress=progress)
@@ -192,13 +195,19 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
 
     body = jax.vmap(system.terminal.body_position)(states.z, states.positions[:, 0])
     body0 = system.terminal.body_position(state0.z, state0.positions[0])
+    times = with_initial(state0.time, states.time)
+    z_all = with_initial(state0.z, states.z)
+    u_all = np.asarray(jax.vmap(inputs.at)(jnp.asarray(times)))
+    describe = getattr(system.terminal, "describe", None)
+    extra = ({k: np.asarray(v) for k, v in describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
+             if describe is not None else {})
     status = int(status)
     failure = {k: float(v) if k in ("time", "residual", "tension") else int(v)
                for k, v in fail.items()} if status != OK else {}
     res = Results(
-        t=with_initial(state0.time, states.time), y=with_initial(state0.y, states.y),
+        t=times, y=with_initial(state0.y, states.y),
         positions=with_initial(state0.positions, states.positions),
-        z=with_initial(state0.z, states.z), body_position=with_initial(body0, body),
+        z=z_all, body_position=with_initial(body0, body), inputs=u_all, extra=extra,
         ship_position=with_initial(state0.ship_position, states.ship_position),
         step_t=np.arange(1, n_out * every + 1) * dt,
         newton_iterations=np.asarray(stats[0]).reshape(-1),

@@ -25,6 +25,7 @@ from jax import Array, lax
 from towjax.cable import cable_residual
 from towjax.errors import ConvergenceError, SlackCableError
 from towjax.frames import cable_frame
+from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, newton_solve
 from towjax.system import (
@@ -141,7 +142,8 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
         scheme: time scheme whose discrete steady equations are solved (the box
             scheme and generalized-alpha have the same steady solutions).
         options: Newton options of the discrete polish.
-        inputs: terminal inputs (e.g. control deflections); none for a point body.
+        inputs: terminal inputs (e.g. control deflections, rad), an array or a
+            :class:`~towjax.schedules.Schedule` (evaluated at t = 0); none for a point body.
         max_passes: passes of shooting/polish for currents that vary in space.
 
     Raises:
@@ -153,8 +155,8 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)
-    inputs = jnp.zeros(0) if inputs is None else jnp.asarray(inputs, dtype=float)
     t0 = jnp.zeros(())
+    inputs = as_schedule(inputs).at(t0)
     ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
     S = system.ship.velocity(t0)
     cable, term = system.cable, system.terminal

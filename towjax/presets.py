@@ -1,0 +1,90 @@
+"""Presets: the paper's towed system (MODEL.md section 9, the source paper's Table 1).
+
+Table 1 is written with its x axis toward the tail; in towjax's body frame
+(x forward, z down, origin at the hull centre) the positions are: tow point
+r_T = (+0.5, 0, -0.3) m, main wing at (+0.5, 0, 0), horizontal tail at
+(-1.0, 0, 0), vertical tail at (-1.0, 0, 0) (mounted on top; its reference point
+as given).
+
+The paper does not give EA, the drag coefficients, the displaced volume, the
+CG/CB or the fins' lift effectiveness. Chosen (with the reason):
+
+- cable EA = 1.0e7 N (a 15 mm steel-armoured tow cable), Cdn = 1.5, Cdt = 0.01,
+  Ca = 1 (MODEL.md defaults; typical of stranded cable);
+- hull axial Cx = 0.3 (blunt-ended cylinder with a faired nose), cross-flow
+  Cdc = 1.1 (circular cylinder, subcritical);
+- fins: NACA 0012-like (t/c = 0.12), CD0 = 0.01, Oswald e = 0.9, stall 0.3 rad;
+- **calibrated** (see :mod:`towjax.calibration`): the displaced volume and the
+  CG's x position, so that the steady tow at 3.14 m/s with delta_m = 7 deg,
+  delta_t = 0.4 deg has depth 253.6 m and zero pitch. The values stored below are
+  the output of ``python -m towjax.calibration`` (rerun it after changing any
+  other number here).
+"""
+
+import jax.numpy as jnp
+
+from towjax.cable import Cable
+from towjax.ship import ShipMotion
+from towjax.system import TowSystem
+from towjax.vehicle import HORIZONTAL, VERTICAL, Fin, Vehicle
+from towjax.water import Water
+
+#: Steady-state deflections of the paper's scenario, rad (7 deg and 0.4 deg).
+PAPER_DEFLECTIONS = (7.0, 0.4)
+PAPER_SPEED = 3.14
+PAPER_DEPTH = 253.6
+
+#: Calibrated values (towjax.calibration.calibrate_paper_preset), see module docstring.
+CALIBRATED = dict(volume=0.20591437967788132, cg_x=0.24843286554980876)
+
+
+def paper_fins() -> tuple[Fin, ...]:
+    return (
+        Fin(chord=0.7, span=2.3, position=jnp.array([0.5, 0.0, 0.0]), name="main_wing",
+            orientation=HORIZONTAL, movable=True),
+        Fin(chord=0.5, span=1.6, position=jnp.array([-1.0, 0.0, 0.0]), name="tail_wing",
+            orientation=HORIZONTAL, movable=True),
+        Fin(chord=0.5, span=1.4, position=jnp.array([-1.0, 0.0, 0.0]), name="vertical_tail",
+            orientation=VERTICAL, movable=False),
+    )
+
+
+def paper_vehicle(volume: float | None = None, cg_x: float | None = None) -> Vehicle:
+    """The paper's towed vehicle (Table 1) with the calibrated unknowns."""
+    volume = CALIBRATED["volume"] if volume is None else volume
+    cg_x = CALIBRATED["cg_x"] if cg_x is None else cg_x
+    return Vehicle(hull_length=2.5, hull_diameter=0.4, fins=paper_fins(), mass=530.0,
+                   tow_point=jnp.array([0.5, 0.0, -0.3]), volume=jnp.asarray(volume),
+                   cb=jnp.zeros(3), cg=jnp.stack([jnp.asarray(cg_x, dtype=float), 0.0, 0.05]))
+
+
+def paper_grid_ratio(n_segments: int) -> float:
+    """Geometric grid refined toward the vehicle, ds_{j+1}/ds_j = 1 + 3/N.
+
+    In the paper's steady state the cable leaves the vehicle almost horizontally
+    with a low tension (~0.5 kN against 23 N/m of wet weight: a radius of
+    curvature of ~20 m), so the shape changes fastest there; this grid puts
+    ~1 m segments at the vehicle for N = 100 (2 m for N = 50) and keeps the
+    discrete steady depth within ~1 cm of the converged value.
+    """
+    return 1.0 + 3.0 / n_segments
+
+
+def paper_cable(n_segments: int = 100, grid_ratio: float | None = None) -> Cable:
+    ratio = paper_grid_ratio(n_segments) if grid_ratio is None else grid_ratio
+    return Cable(length=600.0, diameter=0.015, mass_per_length=2.5, EA=1.0e7, Cdn=1.5,
+                 Cdt=0.01, Ca_normal=1.0, Ca_tangential=0.0, grid_ratio=ratio,
+                 n_segments=n_segments)
+
+
+def paper(n_segments: int = 100, grid_ratio: float | None = None,
+          **vehicle_overrides) -> TowSystem:
+    """The paper's towed system: straight tow at 3.14 m/s along +X."""
+    return TowSystem(cable=paper_cable(n_segments, grid_ratio),
+                     terminal=paper_vehicle(**vehicle_overrides),
+                     ship=ShipMotion.constant(PAPER_SPEED), water=Water(1025.0, 9.81))
+
+
+def paper_deflections() -> jnp.ndarray:
+    """(delta_main, delta_tail) of the paper's steady state, rad."""
+    return jnp.deg2rad(jnp.array(PAPER_DEFLECTIONS))

@@ -1,0 +1,98 @@
+"""Trim: steady-state targets solved for parameters with JAX derivatives.
+
+:func:`solve_steady_targets` is the one Newton loop used both for the inverse
+trim problem (:func:`trim`: the main-wing and tail deflections that hold a
+depth with zero pitch) and for calibration of unknown vehicle quantities
+(:mod:`towjax.calibration`). The residual is evaluated on the polished discrete
+steady state (:func:`towjax.steady_state`); its Jacobian comes from
+``jax.jacfwd`` through the vehicle equilibrium and the RK4 shooting of the cable,
+which agree with the discrete solution to O(ds^2) -- ample for Newton.
+"""
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from towjax.errors import ConvergenceError
+from towjax.frames import euler_matrix
+from towjax.steady import shoot, steady_state
+from towjax.system import TowSystem
+
+
+def shooting_outputs(system: TowSystem, inputs: Array) -> Array:
+    """(depth m, pitch rad, roll rad) of steady towing by shooting (differentiable)."""
+    t0 = jnp.zeros(())
+    S = system.ship.velocity(t0)
+    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
+    current = system.current.velocity(ship_pos, t0)
+    T0, vt0, vp0, z = system.terminal.steady_end(S, current, inputs, system.water)
+    rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)
+    r0 = ship_pos - rel[-1, 3:6]
+    body = system.terminal.body_position(z, r0)
+    return jnp.stack([body[2], z[7], z[6]])
+
+
+def steady_outputs(system: TowSystem, inputs: Array) -> Array:
+    """(depth m, pitch rad, roll rad) of the polished discrete steady state."""
+    ss = steady_state(system, inputs=inputs)
+    st = ss.state
+    body = system.terminal.body_position(st.z, st.positions[0])
+    return jnp.stack([body[2], st.z[7], st.z[6]])
+
+
+def solve_steady_targets(make: Callable[[Array], tuple[TowSystem, Array]], p0: Array,
+                         targets: Array, select: tuple[int, ...] = (0, 1),
+                         tol: Array | None = None, max_iterations: int = 20,
+                         what: str = "trim") -> tuple[Array, Array]:
+    """Newton for parameters p with outputs[select](make(p)) = targets.
+
+    Args:
+        make: p -> (system, inputs); must be traceable by JAX.
+        p0: initial parameters (as many as targets).
+        targets: desired values of the selected outputs (depth m, pitch rad, roll rad).
+        tol: per-target tolerance (default 1e-6 m / 1e-8 rad).
+
+    Returns (p, outputs at p). Raises ConvergenceError if it does not converge.
+    """
+    sel = jnp.asarray(select)
+    targets = jnp.asarray(targets, dtype=float)
+    tol = jnp.full(targets.shape, 1e-7) if tol is None else jnp.asarray(tol)
+
+    @jax.jit
+    def jacobian(p):
+        return jax.jacfwd(lambda q: shooting_outputs(*make(q))[sel])(p)
+
+    p = jnp.asarray(p0, dtype=float)
+    for _ in range(max_iterations):
+        out = steady_outputs(*make(p))
+        r = out[sel] - targets
+        if bool(jnp.all(jnp.abs(r) <= tol)):
+            return p, out
+        step = jnp.linalg.solve(jacobian(p), -r)
+        if not np.all(np.isfinite(np.asarray(step))):
+            break
+        p = p + step
+    raise ConvergenceError(0.0, float(jnp.max(jnp.abs(r))), max_iterations, what=what)
+
+
+def trim(system: TowSystem, depth: float, pitch: float = 0.0,
+         guess: Array | None = None) -> tuple[Array, Array]:
+    """Deflections (rad) of the movable fins (main wing, tail) that hold ``depth`` (m)
+    with ``pitch`` (rad) in steady towing. Returns (deflections, outputs)."""
+    import dataclasses
+
+    vehicle = system.terminal
+    n = len(vehicle.control_names)
+    if n != 2:
+        raise ValueError(f"trim needs exactly two movable fins, the vehicle has {n}")
+    guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
+    del dataclasses
+    return solve_steady_targets(lambda d: (system, d), guess, jnp.array([depth, pitch]))
+
+
+def body_attitude(z: Array) -> Array:
+    """E of a vehicle state (convenience for reports)."""
+    return euler_matrix(z[6], z[7], z[8])

@@ -1,0 +1,318 @@
+"""The controllable towed vehicle: description, derived properties and its terminal
+equations (MODEL.md sections 1, 4, 5).
+
+A :class:`Vehicle` is a PyTree whose numbers are differentiable leaves: hull,
+lifting surfaces (:class:`Fin`), mass properties and tow point. Derived
+properties (displaced volume, centre of buoyancy, centre of gravity, inertia
+tensor, added-mass matrix) are computed from the geometry unless given, so a
+gradient with respect to, say, a chord flows through all of them.
+
+As a terminal of the cable (see :mod:`towjax.terminals`) it has 9 unknowns,
+Z = (u, v, w, p, q, r, phi, theta, psi): body-axis velocity (relative to the
+ground) and rates, and the Euler angles; its dynamics are Fossen's matrix form
+of the Gertler & Hagen equations
+
+    (M_RB + M_A) nu_dot + C_RB(nu) nu + C_A(nu_r) nu_r = tau_W + tau_V + tau_T
+
+plus the kinematics (paper Eqs. 13-15); the coupling is the paper's Eq. 4. The
+inputs are the deflections (rad) of the movable fins, in the order of
+``Vehicle.control_names``.
+
+Defaults, documented choices:
+
+- displaced volume: hull cylinder pi r^2 L plus each fin's 0.685 t c^2 span
+  (NACA 00xx section area); centre of buoyancy at the volume centroid;
+- centre of gravity: the centre of buoyancy, 0.05 m lower;
+- inertia about the CG: the mass spread uniformly through the hull cylinder,
+  Ixx = m r^2 / 2, Iyy = Izz = m (3 r^2 + L^2) / 12;
+- added mass: strip theory (hull sections rho pi r^2, fins as flat plates
+  rho pi (c/2)^2 per span) with Lamb's k1 for surge and the wings' spanwise second
+  moment for roll; a user matrix replaces it.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from towjax import hydrodynamics as hd
+from towjax.frames import angles_from_tangent, cable_frame, euler_matrix, euler_rates
+from towjax.water import Water
+
+HORIZONTAL, VERTICAL = "horizontal", "vertical"
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Fin:
+    """A lifting surface.
+
+    Attributes:
+        chord: m.  span: m (tip to tip for a horizontal wing through the hull).
+        position: (3,) hydrodynamic reference point in body axes, m.
+        thickness_ratio: section thickness / chord (for the volume).
+        lift_effectiveness: eta, multiplies the finite-wing lift slope.
+        cd0: zero-lift drag coefficient.  oswald: span efficiency e_o.
+        stall_angle: alpha_s of the smooth saturation, rad.
+        name: (static) e.g. "main_wing".
+        orientation: (static) "horizontal" (normal +z) or "vertical" (normal +y).
+        movable: (static) driven by a control input.
+    """
+
+    chord: float
+    span: float
+    position: Array
+    thickness_ratio: float = 0.12
+    lift_effectiveness: float = 0.9
+    cd0: float = 0.01
+    oswald: float = 0.9
+    stall_angle: float = 0.3
+    name: str = dataclasses.field(default="fin", metadata=dict(static=True))
+    orientation: str = dataclasses.field(default=HORIZONTAL, metadata=dict(static=True))
+    movable: bool = dataclasses.field(default=False, metadata=dict(static=True))
+
+    @property
+    def normal_axis(self) -> int:
+        return 2 if self.orientation == HORIZONTAL else 1
+
+    def area(self) -> Array:
+        return self.chord * self.span
+
+    def aspect_ratio(self) -> Array:
+        return self.span / self.chord
+
+    def volume(self) -> Array:
+        return 0.685 * self.thickness_ratio * self.chord**2 * self.span
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    """A towed vehicle: cylindrical hull, lifting surfaces, mass properties, tow point.
+
+    Attributes:
+        hull_length, hull_diameter: m.
+        fins: tuple of :class:`Fin`.
+        mass: kg (in air).
+        tow_point: (3,) r_T in body axes, m.
+        volume: displaced volume, m^3 (None: from the geometry).
+        cb: (3,) centre of buoyancy, m (None: volume centroid).
+        cg: (3,) centre of gravity, m (None: 0.05 m below the CB).
+        inertia: (3, 3) inertia tensor about the CG, kg m^2 (None: uniform hull).
+        added_mass: (6, 6) M_A, kg, kg m, kg m^2 (None: strip theory).
+        hull_axial_cd: Cx on the frontal area.  hull_crossflow_cd: Cdc on the diameter.
+        hull_profile: (static) "cylinder" or "spheroid" (for the added-mass strips).
+    """
+
+    hull_length: float
+    hull_diameter: float
+    fins: tuple
+    mass: float
+    tow_point: Array
+    volume: Array | None = None
+    cb: Array | None = None
+    cg: Array | None = None
+    inertia: Array | None = None
+    added_mass: Array | None = None
+    hull_axial_cd: float = 0.3
+    hull_crossflow_cd: float = 1.1
+    hull_profile: str = dataclasses.field(default="cylinder", metadata=dict(static=True))
+
+    n_unknowns = 9
+
+    # ---- derived properties -------------------------------------------------------
+    @property
+    def control_names(self) -> tuple[str, ...]:
+        """Names of the movable fins, in the order of the control inputs."""
+        return tuple(f.name for f in self.fins if f.movable)
+
+    def hull_volume(self) -> Array:
+        return jnp.pi * self.hull_diameter**2 / 4.0 * self.hull_length
+
+    def displaced_volume(self) -> Array:
+        if self.volume is not None:
+            return jnp.asarray(self.volume, dtype=float)
+        return self.hull_volume() + sum(f.volume() for f in self.fins)
+
+    def centre_of_buoyancy(self) -> Array:
+        if self.cb is not None:
+            return jnp.asarray(self.cb, dtype=float)
+        moment = sum(f.volume() * jnp.asarray(f.position, dtype=float) for f in self.fins)
+        total = self.hull_volume() + sum(f.volume() for f in self.fins)
+        return moment / total
+
+    def centre_of_gravity(self) -> Array:
+        if self.cg is not None:
+            return jnp.asarray(self.cg, dtype=float)
+        return self.centre_of_buoyancy() + jnp.array([0.0, 0.0, 0.05])
+
+    def inertia_cg(self) -> Array:
+        if self.inertia is not None:
+            return jnp.asarray(self.inertia, dtype=float)
+        r, L, m = self.hull_diameter / 2.0, self.hull_length, self.mass
+        return jnp.diag(jnp.stack([m * r**2 / 2, m * (3 * r**2 + L**2) / 12,
+                                   m * (3 * r**2 + L**2) / 12]))
+
+    def rigid_body_mass(self) -> Array:
+        """M_RB (6x6) about the body origin."""
+        return hd.rigid_body_mass(self.mass, self.centre_of_gravity(), self.inertia_cg())
+
+    def strip_theory_added_mass(self, water: Water) -> Array:
+        """M_A by strip theory (see the module docstring), 6x6."""
+        rho = water.density
+        x, w, frac = hd.hull_sections(self.hull_length, self.hull_profile)
+        a_hull = rho * jnp.pi * (0.5 * self.hull_diameter * frac) ** 2
+        M = hd.strip_added_mass(x, w, a_hull, a_hull)
+        k1, _, _ = hd.lamb_k_factors(self.hull_length / self.hull_diameter)
+        vol = jnp.sum(jnp.pi * (0.5 * self.hull_diameter * frac) ** 2 * w)
+        M = M.at[0, 0].add(k1 * rho * vol)
+        for f in self.fins:
+            a = rho * jnp.pi * (f.chord / 2.0) ** 2 * f.span  # flat plate, normal to the fin
+            pos = jnp.asarray(f.position, dtype=float)
+            xf, yf, zf = pos[0], pos[1], pos[2]
+            if f.orientation == HORIZONTAL:  # moves along z; local w - x q + y p
+                M = M.at[2, 2].add(a).at[2, 4].add(-xf * a).at[4, 2].add(-xf * a)
+                M = M.at[4, 4].add(xf * xf * a)
+                M = M.at[2, 3].add(yf * a).at[3, 2].add(yf * a)
+                M = M.at[3, 3].add(a * (yf * yf + f.span**2 / 12.0))
+                M = M.at[3, 4].add(-xf * yf * a).at[4, 3].add(-xf * yf * a)
+            else:  # moves along y; local v + x r - z p
+                M = M.at[1, 1].add(a).at[1, 5].add(xf * a).at[5, 1].add(xf * a)
+                M = M.at[5, 5].add(xf * xf * a)
+                M = M.at[1, 3].add(-zf * a).at[3, 1].add(-zf * a)
+                M = M.at[3, 3].add(a * (zf * zf + f.span**2 / 12.0))
+                M = M.at[3, 5].add(-xf * zf * a).at[5, 3].add(-xf * zf * a)
+        return M
+
+    def added_mass_matrix(self, water: Water) -> Array:
+        if self.added_mass is not None:
+            return jnp.asarray(self.added_mass, dtype=float)
+        return self.strip_theory_added_mass(water)
+
+    def mass_matrix(self, water: Water) -> Array:
+        """M_RB + M_A, 6x6."""
+        return self.rigid_body_mass() + self.added_mass_matrix(water)
+
+    # ---- loads --------------------------------------------------------------------
+    def loads(self, nu: Array, angles: Array, current: Array, deflections: Array,
+              cable_force: Array, water: Water) -> Array:
+        """tau_W + tau_V + tau_T - C_RB(nu) nu - C_A(nu_r) nu_r (body axes, 6-vector).
+
+        Args:
+            nu: (6,) body velocity relative to the ground and rates.
+            angles: (3,) Euler angles (rad).
+            current: (3,) water velocity, inertial components (m/s).
+            deflections: (n_controls,) deflections of the movable fins (rad).
+            cable_force: (3,) force of the cable on the vehicle, inertial (N).
+        """
+        E = euler_matrix(angles[0], angles[1], angles[2])
+        nu_r = nu - jnp.concatenate([E @ current, jnp.zeros(3)])
+        rho, g = water.density, water.gravity
+        tau = hd.restoring_load(self.mass * g, rho * g * self.displaced_volume(),
+                                self.centre_of_gravity(), self.centre_of_buoyancy(), E)
+        tau = tau + hd.hull_load(self.hull_length, self.hull_diameter, self.hull_axial_cd,
+                                 self.hull_crossflow_cd, nu_r, rho)
+        k = 0
+        for f in self.fins:
+            delta = 0.0
+            if f.movable:
+                delta = deflections[k]
+                k += 1
+            tau = tau + hd.fin_load(f.chord, f.span, jnp.asarray(f.position, dtype=float),
+                                    f.normal_axis, delta, f.lift_effectiveness, f.cd0,
+                                    f.oswald, f.stall_angle, nu_r, rho)
+        tau = tau + hd.point_load(E @ cable_force, jnp.asarray(self.tow_point, dtype=float))
+        coriolis = (hd.coriolis_force(self.rigid_body_mass(), nu)
+                    + hd.coriolis_force(self.added_mass_matrix(water), nu_r))
+        return tau - coriolis
+
+    # ---- terminal interface -------------------------------------------------------
+    def tow_point_velocity(self, z: Array) -> Array:
+        """E^T (V + omega x r_T): velocity of the tow point, inertial (m/s)."""
+        E = euler_matrix(z[6], z[7], z[8])
+        return E.T @ (z[:3] + jnp.cross(z[3:6], jnp.asarray(self.tow_point, dtype=float)))
+
+    def coupling(self, y0: Array, z: Array) -> Array:
+        return cable_frame(y0[4], y0[5]) @ y0[1:4] - self.tow_point_velocity(z)
+
+    def dynamics(self, y0: Array, z: Array, zdot: Array, current: Array, inputs: Array,
+                 water: Water) -> Array:
+        pull = y0[0] * cable_frame(y0[4], y0[5])[:, 0]
+        M = self.mass_matrix(water)
+        motion = M @ zdot[:6] - self.loads(z[:6], z[6:9], current, inputs, pull, water)
+        kinematics = zdot[6:9] - euler_rates(z[6:9], z[3:6])
+        return jnp.concatenate([motion, kinematics])
+
+    def scales(self, tension_ref: Array, speed_ref: Array) -> tuple[Array, Array]:
+        L = jnp.asarray(self.hull_length, dtype=float)
+        rate = speed_ref / L
+        z_scale = jnp.stack([speed_ref] * 3 + [rate] * 3 + [jnp.ones_like(rate)] * 3)
+        dyn = jnp.stack([1.0 / tension_ref] * 3 + [1.0 / (tension_ref * L)] * 3
+                        + [1.0 / rate] * 3)
+        return z_scale, dyn
+
+    def body_position(self, z: Array, r0: Array) -> Array:
+        E = euler_matrix(z[6], z[7], z[8])
+        return r0 - E.T @ jnp.asarray(self.tow_point, dtype=float)
+
+    def _steady_loads(self, angles, ship_velocity, current, inputs, water):
+        """Loads other than the cable's in steady towing (nu = E S, omega = 0), and E."""
+        E = euler_matrix(angles[0], angles[1], angles[2])
+        nu = jnp.concatenate([E @ ship_velocity, jnp.zeros(3)])
+        return self.loads(nu, angles, current, inputs, jnp.zeros(3), water), E
+
+    def cable_pull_in_equilibrium(self, angles, ship_velocity, current, inputs, water):
+        """The cable force (inertial, N) that balances all other forces at this attitude."""
+        tau, E = self._steady_loads(angles, ship_velocity, current, inputs, water)
+        return -E.T @ tau[:3]
+
+    def equilibrium_residual(self, angles: Array, ship_velocity: Array, current: Array,
+                             inputs: Array, water: Water) -> Array:
+        """Moment balance of steady towing (MODEL.md section 7 step 1), / (m g L).
+
+        With nu = E S, omega = 0 and nu_dot = 0 the force balance is linear in the cable
+        force F, so F is eliminated (:meth:`cable_pull_in_equilibrium`) and only the
+        three moment equations remain, in the three Euler angles.
+        """
+        tau, E = self._steady_loads(angles, ship_velocity, current, inputs, water)
+        pull_body = -tau[:3]
+        moment = tau[3:] + jnp.cross(jnp.asarray(self.tow_point, dtype=float), pull_body)
+        return moment / (self.mass * water.gravity * self.hull_length)
+
+    def equilibrium(self, ship_velocity: Array, current: Array, inputs: Array, water: Water,
+                    iterations: int = 30) -> Array:
+        """Euler angles of steady towing by damped Newton from a level attitude on the
+        ship's heading (a fixed iteration count, so forward-mode derivatives flow through
+        it; at most 0.2 rad per update)."""
+        heading = jnp.arctan2(ship_velocity[1], ship_velocity[0])
+        x0 = jnp.stack([0.0 * heading, 0.0 * heading, heading])
+
+        def f(x):
+            return self.equilibrium_residual(x, ship_velocity, current, inputs, water)
+
+        def newton(_, x):
+            dx = jnp.linalg.solve(jax.jacfwd(f)(x), -f(x))
+            return x + dx * jnp.minimum(1.0, 0.2 / (jnp.max(jnp.abs(dx)) + 1e-300))
+
+        return jax.lax.fori_loop(0, iterations, newton, x0)
+
+    def steady_end(self, ship_velocity: Array, current: Array, inputs: Array, water: Water):
+        """Cable-end tension and angles and Z of steady towing."""
+        angles = self.equilibrium(ship_velocity, current, inputs, water)
+        pull = self.cable_pull_in_equilibrium(angles, ship_velocity, current, inputs, water)
+        tension = jnp.sqrt(jnp.sum(pull**2))
+        vt, vp = angles_from_tangent(pull / tension)
+        E = euler_matrix(angles[0], angles[1], angles[2])
+        z = jnp.concatenate([E @ ship_velocity, jnp.zeros(3), angles])
+        return tension, vt, vp, z
+
+    def describe(self, z: Array, inputs: Array) -> dict:
+        """Named outputs for results: attitude in degrees and the deflections."""
+        out = {"roll_deg": jnp.degrees(z[..., 6]), "pitch_deg": jnp.degrees(z[..., 7]),
+               "yaw_deg": jnp.degrees(z[..., 8])}
+        for k, name in enumerate(self.control_names):
+            key = {"main_wing": "delta_main_deg", "tail_wing": "delta_tail_deg"}.get(
+                name, f"delta_{name}_deg")
+            out[key] = jnp.degrees(inputs[..., k])
+        return out
