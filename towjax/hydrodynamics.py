@@ -32,30 +32,44 @@ def lift_coefficient(alpha: Array, aspect_ratio: Array, effectiveness: Array,
     return effectiveness * lift_slope(aspect_ratio) * stall_angle * jnp.tanh(alpha / stall_angle)
 
 
+#: Spanwise Gauss-Legendre stations of a fin (see :func:`fin_load`).
+_SPAN_X, _SPAN_W = (jnp.asarray(a) for a in np.polynomial.legendre.leggauss(4))
+
+
 def fin_load(chord, span, position, normal_axis: int, delta, effectiveness, cd0, oswald,
              stall_angle, nu_r: Array, density) -> Array:
     """Lift and drag of one fin (6-vector about the body origin).
 
-    The fin's local velocity through the water is c = nu_r(linear) + omega x r_i;
-    with c_n its component along the fin normal (axis ``normal_axis``: 2 = z for a
-    horizontal fin, 1 = y for a vertical one), the angle of attack is
-    alpha = delta + atan2(c_n, c_x). Lift acts along (c_n, -c_x)/U in the (x, n)
-    plane, drag along -(c_x, c_n)/U: a positive deflection pushes toward -n.
+    At a point r on the fin the local velocity through the water is
+    c = nu_r(linear) + omega x r; with c_n its component along the fin normal
+    (axis ``normal_axis``: 2 = z for a horizontal fin, 1 = y for a vertical one), the
+    angle of attack is alpha = delta + atan2(c_n, c_x). Lift acts along (c_n, -c_x)/U
+    in the (x, n) plane, drag along -(c_x, c_n)/U: a positive deflection pushes toward
+    -n. The lift slope is the whole fin's (aspect ratio span/chord).
+
+    The load is integrated over the span (strip theory, 4 Gauss points about the
+    reference point ``position``; the span runs along y for a horizontal fin and
+    along z for a vertical one). Without rotation this equals MODEL.md's single-point
+    fin; with rotation it adds the fin's roll (and yaw/pitch) damping, which a
+    single point at y = 0 misses entirely.
     """
-    c = nu_r[:3] + jnp.cross(nu_r[3:], position)
-    cx, cn = c[0], c[normal_axis]
+    span_axis = 1 if normal_axis == 2 else 2
+    area = chord * span
+    ar = span / chord
+    e_span, e_x, e_n = (jnp.eye(3)[k] for k in (span_axis, 0, normal_axis))
+    points = position[None, :] + (0.5 * span * _SPAN_X)[:, None] * e_span
+    c = nu_r[None, :3] + jnp.cross(nu_r[None, 3:], points)
+    cx, cn = c[:, 0], c[:, normal_axis]
     speed2 = cx * cx + cn * cn + EPS_SPEED**2
     speed = jnp.sqrt(speed2)
     alpha = delta + jnp.arctan2(cn, cx)
-    area = chord * span
-    ar = span / chord
     cl = lift_coefficient(alpha, ar, effectiveness, stall_angle)
     cd = cd0 + cl**2 / (jnp.pi * oswald * ar)
-    q_area = 0.5 * density * speed2 * area
+    q_area = 0.5 * density * speed2 * area * 0.5 * _SPAN_W  # strip areas sum to the fin's
     f_x = q_area * (cl * cn - cd * cx) / speed
     f_n = q_area * (-cl * cx - cd * cn) / speed
-    force = jnp.zeros(3).at[0].set(f_x).at[normal_axis].set(f_n)
-    return jnp.concatenate([force, jnp.cross(position, force)])
+    force = f_x[:, None] * e_x + f_n[:, None] * e_n
+    return jnp.concatenate([jnp.sum(force, axis=0), jnp.sum(jnp.cross(points, force), axis=0)])
 
 
 def hull_load(length, diameter, axial_cd, crossflow_cd, nu_r: Array, density) -> Array:
@@ -140,13 +154,30 @@ def strip_added_mass(x: Array, weight: Array, section_lateral: Array,
     and the pitch/yaw inertias (second moments). Local velocities v + x r and
     w - x q give M_A[1,5] = +int x a_y, M_A[2,4] = -int x a_z.
     """
-    ay, az = section_lateral * weight, section_vertical * weight
-    M = jnp.zeros((6, 6))
-    M = M.at[1, 1].set(jnp.sum(ay)).at[2, 2].set(jnp.sum(az))
-    M = M.at[1, 5].set(jnp.sum(x * ay)).at[5, 1].set(jnp.sum(x * ay))
-    M = M.at[2, 4].set(-jnp.sum(x * az)).at[4, 2].set(-jnp.sum(x * az))
-    M = M.at[4, 4].set(jnp.sum(x * x * az)).at[5, 5].set(jnp.sum(x * x * ay))
-    return M
+    M = plate_added_mass(section_lateral * weight, lateral_direction(x, 0.0))
+    return M + plate_added_mass(section_vertical * weight, vertical_direction(x, 0.0))
+
+
+def lateral_direction(x: Array, z: Array) -> Array:
+    """Generalised direction g of sideways (y) motion of a point (x, ., z): its velocity
+    v + x r - z p = g . nu, so a strip of added mass a contributes a g g^T."""
+    x, z = jnp.broadcast_arrays(jnp.asarray(x, float), jnp.asarray(z, float))
+    zero, one = jnp.zeros_like(x), jnp.ones_like(x)
+    return jnp.stack([zero, one, zero, -z, zero, x], axis=-1)
+
+
+def vertical_direction(x: Array, y: Array) -> Array:
+    """Generalised direction of vertical (z) motion of a point (x, y, .): w + y p - x q."""
+    x, y = jnp.broadcast_arrays(jnp.asarray(x, float), jnp.asarray(y, float))
+    zero, one = jnp.zeros_like(x), jnp.ones_like(x)
+    return jnp.stack([zero, zero, one, y, -x, zero], axis=-1)
+
+
+def plate_added_mass(added_mass: Array, direction: Array) -> Array:
+    """sum_k a_k g_k g_k^T: the 6x6 added mass of strips a_k (kg) moving along g_k."""
+    a = jnp.atleast_1d(added_mass)
+    g = jnp.atleast_2d(direction)
+    return jnp.einsum("k,ki,kj->ij", a, g, g)
 
 
 def hull_sections(length: Array, profile: str = "cylinder") -> tuple[Array, Array, Array]:

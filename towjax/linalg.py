@@ -108,10 +108,12 @@ def factor(mat: BlockTridiagonal) -> BlockFactor:
         return c, (inv, c)
 
     n = mat.diag.shape[0]
-    lower = mat.lower.at[0].set(0.0)
+    lower = jnp.concatenate([jnp.zeros_like(mat.lower[:1]), mat.lower[1:]], axis=0)
     _, (inv_diag, elim_upper) = lax.scan(body, jnp.zeros_like(mat.diag[0]),
                                          (lower, mat.diag, mat.upper), length=n)
-    last = mat.last_diag.at[:, :6].add(-matmul(mat.last_lower, elim_upper[-1]))
+    schur = matmul(mat.last_lower, elim_upper[-1])
+    last = mat.last_diag - jnp.concatenate(
+        [schur, jnp.zeros((schur.shape[0], mat.last_diag.shape[1] - 6))], axis=1)
     return BlockFactor(lower, inv_diag, elim_upper, mat.last_lower, inverse_pivoted(last))
 
 

@@ -11,8 +11,10 @@ CG/CB or the fins' lift effectiveness. Chosen (with the reason):
 
 - cable EA = 1.0e7 N (a 15 mm steel-armoured tow cable), Cdn = 1.5, Cdt = 0.01,
   Ca = 1 (MODEL.md defaults; typical of stranded cable);
-- hull axial Cx = 0.3 (blunt-ended cylinder with a faired nose), cross-flow
-  Cdc = 1.1 (circular cylinder, subcritical);
+- hull axial Cx = 0.85 on the frontal area: the paper's "circular cylindrical
+  main body" taken as flat-ended, Hoerner's value for L/D ~ 6 (a faired nose would
+  give ~0.3; the larger drag also keeps a healthier cable tension at the
+  vehicle); cross-flow Cdc = 1.1 (circular cylinder, subcritical);
 - fins: NACA 0012-like (t/c = 0.12), CD0 = 0.01, Oswald e = 0.9, stall 0.3 rad;
 - **calibrated** (see :mod:`towjax.calibration`): the displaced volume and the
   CG's x position, so that the steady tow at 3.14 m/s with delta_m = 7 deg,
@@ -35,7 +37,7 @@ PAPER_SPEED = 3.14
 PAPER_DEPTH = 253.6
 
 #: Calibrated values (towjax.calibration.calibrate_paper_preset), see module docstring.
-CALIBRATED = dict(volume=0.20591437967788132, cg_x=0.24843286554980876)
+CALIBRATED = dict(volume=0.19162006719546928, cg_x=0.24212085358501004)
 
 
 def paper_fins() -> tuple[Fin, ...]:
@@ -55,6 +57,7 @@ def paper_vehicle(volume: float | None = None, cg_x: float | None = None) -> Veh
     cg_x = CALIBRATED["cg_x"] if cg_x is None else cg_x
     return Vehicle(hull_length=2.5, hull_diameter=0.4, fins=paper_fins(), mass=530.0,
                    tow_point=jnp.array([0.5, 0.0, -0.3]), volume=jnp.asarray(volume),
+                   hull_axial_cd=0.85, hull_crossflow_cd=1.1,
                    cb=jnp.zeros(3), cg=jnp.stack([jnp.asarray(cg_x, dtype=float), 0.0, 0.05]))
 
 

@@ -102,7 +102,7 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
         refresh_next = reject | (res_new > options.refresh_ratio * res) | (
             not options.reuse_jacobian)
         return (y, z, rhs, rhs_last, res_new, fac, it + 1, nfac + refresh.astype(jnp.int32),
-                refresh_next, hist.at[it + 1].set(res_new))
+                refresh_next, jnp.where(jnp.arange(hist.shape[0]) == it + 1, res_new, hist))
 
     c0 = (y_guess, z_guess, rhs, rhs_last, res0, factor, jnp.int32(0), jnp.int32(0),
           refresh0, hist0)

@@ -67,7 +67,7 @@ def _ode_rhs(s, x, system: TowSystem, ship_velocity: Array):
     current = system.current.velocity(R, jnp.zeros(()))
 
     def momentum(d):  # d = (T_s, vt_s, vp_s); the rows are affine in it
-        y_s = jnp.zeros(6).at[jnp.array([0, 4, 5])].set(d)
+        y_s = jnp.concatenate([d[:1], jnp.zeros(3), d[1:]])
         return cable_residual(y, y_s, jnp.zeros(6), current, system.cable, system.water)[3:6]
 
     base = momentum(jnp.zeros(3))
@@ -132,6 +132,11 @@ def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, schem
     return state, res
 
 
+@jax.jit
+def _steady_end(system: TowSystem, ship_velocity, current, inputs):
+    return system.terminal.steady_end(ship_velocity, current, inputs, system.water)
+
+
 def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
                  options: NewtonOptions | None = None, inputs: Array | None = None,
                  max_passes: int = 8, raise_on_failure: bool = True) -> SteadyState:
@@ -159,12 +164,11 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
     inputs = as_schedule(inputs).at(t0)
     ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
     S = system.ship.velocity(t0)
-    cable, term = system.cable, system.terminal
+    cable = system.cable
 
     body_pos = ship_pos
     for _ in range(max_passes):  # fixed point on the body position (currents vary in space)
-        T0, vt0, vp0, z = term.steady_end(S, system.current.velocity(body_pos, t0), inputs,
-                                          system.water)
+        T0, vt0, vp0, z = _steady_end(system, S, system.current.velocity(body_pos, t0), inputs)
         if not float(T0) > 0.0:
             raise SlackCableError(0.0, 0, float(T0))
         rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)

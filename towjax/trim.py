@@ -53,13 +53,16 @@ def solve_steady_targets(make: Callable[[Array], tuple[TowSystem, Array]], p0: A
         make: p -> (system, inputs); must be traceable by JAX.
         p0: initial parameters (as many as targets).
         targets: desired values of the selected outputs (depth m, pitch rad, roll rad).
-        tol: per-target tolerance (default 1e-6 m / 1e-8 rad).
+        tol: per-target tolerance (default 1e-5 m for depth, 1e-8 rad for angles: far
+            below what matters, above the polish's round-off).
 
     Returns (p, outputs at p). Raises ConvergenceError if it does not converge.
     """
     sel = jnp.asarray(select)
     targets = jnp.asarray(targets, dtype=float)
-    tol = jnp.full(targets.shape, 1e-7) if tol is None else jnp.asarray(tol)
+    if tol is None:
+        tol = jnp.asarray([1e-5 if k == 0 else 1e-8 for k in select])
+    tol = jnp.asarray(tol)
 
     @jax.jit
     def jacobian(p):

@@ -166,23 +166,18 @@ class Vehicle:
         M = hd.strip_added_mass(x, w, a_hull, a_hull)
         k1, _, _ = hd.lamb_k_factors(self.hull_length / self.hull_diameter)
         vol = jnp.sum(jnp.pi * (0.5 * self.hull_diameter * frac) ** 2 * w)
-        M = M.at[0, 0].add(k1 * rho * vol)
+        M = M + k1 * rho * vol * jnp.outer(jnp.eye(6)[0], jnp.eye(6)[0])
+        e_roll = jnp.eye(6)[3]
         for f in self.fins:
             a = rho * jnp.pi * (f.chord / 2.0) ** 2 * f.span  # flat plate, normal to the fin
             pos = jnp.asarray(f.position, dtype=float)
-            xf, yf, zf = pos[0], pos[1], pos[2]
-            if f.orientation == HORIZONTAL:  # moves along z; local w - x q + y p
-                M = M.at[2, 2].add(a).at[2, 4].add(-xf * a).at[4, 2].add(-xf * a)
-                M = M.at[4, 4].add(xf * xf * a)
-                M = M.at[2, 3].add(yf * a).at[3, 2].add(yf * a)
-                M = M.at[3, 3].add(a * (yf * yf + f.span**2 / 12.0))
-                M = M.at[3, 4].add(-xf * yf * a).at[4, 3].add(-xf * yf * a)
-            else:  # moves along y; local v + x r - z p
-                M = M.at[1, 1].add(a).at[1, 5].add(xf * a).at[5, 1].add(xf * a)
-                M = M.at[5, 5].add(xf * xf * a)
-                M = M.at[1, 3].add(-zf * a).at[3, 1].add(-zf * a)
-                M = M.at[3, 3].add(a * (zf * zf + f.span**2 / 12.0))
-                M = M.at[3, 5].add(-xf * zf * a).at[5, 3].add(-xf * zf * a)
+            if f.orientation == HORIZONTAL:  # moves along z
+                g = hd.vertical_direction(pos[0], pos[1])
+            else:  # moves along y
+                g = hd.lateral_direction(pos[0], pos[2])
+            M = M + hd.plate_added_mass(a, g)
+            # spanwise spread of the plate about its reference point: roll inertia
+            M = M + a * f.span**2 / 12.0 * jnp.outer(e_roll, e_roll)
         return M
 
     def added_mass_matrix(self, water: Water) -> Array:
