@@ -4,13 +4,23 @@
 
     towjax steady CONFIG.toml [--json] [--shape-csv FILE] [--png FILE]
     towjax run CONFIG.toml --out DIR [--t-end S] [--no-progress] [--gen-alpha RHO]
+    towjax vehicle CONFIG.toml [--json]
+    towjax trim CONFIG.toml --depth D [--pitch-deg P] [--guess-deg MAIN TAIL] [--json]
     towjax --version
 
 ``steady`` prints the steady tow (body depth, layback, top and bottom tension,
-cable angles below the horizontal at both ends); with ``--json`` stdout holds
+cable angles below the horizontal at both ends; for a vehicle also its roll,
+pitch and yaw and the fin deflections, deg); with ``--json`` stdout holds
 exactly one JSON object. ``run`` computes the steady state, runs the simulation
-and writes ``timeseries.csv``, ``summary.json``, ``results.npz`` and two PNG
-figures to DIR. Progress and information go to stderr, results to stdout.
+and writes ``timeseries.csv``, ``summary.json``, ``results.npz`` and PNG figures
+to DIR (a vehicle's attitude and deflections are columns of the CSV and entries
+of the summary). ``vehicle`` prints the derived properties of the configured
+vehicle (mass, volume, CG, CB, inertia, 6x6 added-mass and rigid-body mass
+matrices, per fin area, aspect ratio and lift slope). ``trim`` solves for the
+main-wing and tail deflections that hold depth D (m) with pitch P (deg, default
+0) in steady towing; Newton starts from the configured deflections at t = 0
+(``--guess-deg`` overrides). Progress and information go to stderr, results to
+stdout; every command takes ``--json`` except ``run``, which writes files.
 
 Exit status: 0 on success, 2 for an invalid configuration or command line, 1 when
 the computation fails (no convergence, slack cable, an output that cannot be
@@ -36,8 +46,10 @@ import numpy as np
 import towjax
 from towjax.config import RunConfig, load_config, make_scheme
 from towjax.errors import ConfigError, TowjaxError
-from towjax.postprocess import steady_shape, steady_summary
+from towjax.postprocess import DOF_NAMES, steady_shape, steady_summary, vehicle_properties
 from towjax.results import OK
+from towjax.schedules import as_schedule
+from towjax.vehicle import Vehicle
 
 __all__ = ["build_parser", "main"]
 
@@ -74,6 +86,24 @@ def _table(rows: Sequence[tuple[str, str, str]], title: str | None = None) -> st
     return "\n".join(lines)
 
 
+def _fixed(value: float, digits: int) -> str:
+    """``value`` with ``digits`` decimals, without a "-0.000" for round-off."""
+    return f"{round(float(value), digits) + 0.0:.{digits}f}"
+
+
+def _vehicle_rows(s: dict[str, Any], prefix: str = "") -> list[tuple[str, str, str]]:
+    """Rows of a vehicle's named outputs (roll_deg, ..., delta_..._deg) in ``s``."""
+    rows = []
+    for key in ("roll_deg", "pitch_deg", "yaw_deg"):
+        if prefix + key in s:
+            rows.append((key[:-4], _fixed(s[prefix + key], 4), "deg"))
+    for key in s:
+        if key.startswith(prefix + "delta_") and key.endswith("_deg"):
+            label = key[len(prefix) + len("delta_"):-len("_deg")]
+            rows.append((f"deflection {label}", _fixed(s[key], 4), "deg"))
+    return rows
+
+
 def _steady_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     return [
         ("ship speed", f"{s['ship_speed_m_s']:.3f}", "m/s"),
@@ -83,6 +113,7 @@ def _steady_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
         ("bottom tension (body)", f"{s['bottom_tension_N']:.1f}", "N"),
         ("top angle", f"{s['top_angle_deg']:.2f}", "deg below horizontal"),
         ("bottom angle", f"{s['bottom_angle_deg']:.2f}", "deg below horizontal"),
+        *_vehicle_rows(s),
         ("segments", f"{s['n_segments']:d}", ""),
     ]
 
@@ -99,11 +130,11 @@ def _steady(cfg: RunConfig):
     n = cfg.system.cable.n_segments
     _info(f"steady state ({n} segments) ...")
     t0 = time.perf_counter()
-    steady = towjax.steady_state(cfg.system, scheme=cfg.scheme)
+    steady = towjax.steady_state(cfg.system, scheme=cfg.scheme, inputs=cfg.inputs)
     wall = time.perf_counter() - t0
     _info(f"steady state done in {wall:.1f} s "
           f"({int(steady.newton_iterations)} Newton iterations)")
-    return steady, steady_summary(steady, cfg.system), wall
+    return steady, steady_summary(steady, cfg.system, cfg.inputs), wall
 
 
 def cmd_steady(args: argparse.Namespace) -> int:
@@ -145,7 +176,7 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"({cfg.scheme.name} scheme); compiling ...")
     res = towjax.simulate(cfg.system, steady, dt=cfg.dt, t_end=cfg.t_end,
                           output_interval=cfg.output_interval, scheme=cfg.scheme,
-                          options=cfg.newton, raise_on_failure=False,
+                          options=cfg.newton, inputs=cfg.inputs, raise_on_failure=False,
                           progress=not args.no_progress)
     _info(f"compile {res.compile_s:.1f} s, run {res.run_s:.1f} s "
           f"({1e6 * res.run_s / max(n_steps, 1):.0f} us per step)")
@@ -182,6 +213,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         ("final layback", f"{s['final_layback_m']:.2f}", "m"),
         ("max top tension", f"{s['max_top_tension_N']:.1f}", "N"),
         ("min bottom tension", f"{s['min_bottom_tension_N']:.1f}", "N"),
+        *[(f"final {label}", value, unit) for label, value, unit in _vehicle_rows(s, "final_")],
+        *([("max |pitch|", _fixed(s["max_abs_pitch_deg"], 4), "deg")]
+          if "max_abs_pitch_deg" in s else []),
         ("Newton iterations", f"{s['newton_mean_iterations']:.2f}",
          f"mean per step (max {s['newton_max_iterations']})"),
         ("compile / run", f"{res.compile_s:.1f} / {res.run_s:.1f}", "s"),
@@ -189,6 +223,143 @@ def cmd_run(args: argparse.Namespace) -> int:
     ]
     print(_table(rows, title=f"Run: {args.config} -> {out}/"))
     res.raise_for_status()
+    return 0
+
+
+def _vehicle_of(cfg: RunConfig, command: str) -> Vehicle:
+    """The configured vehicle, or a ConfigError for another body type."""
+    terminal = cfg.system.terminal
+    if not isinstance(terminal, Vehicle):
+        kind = type(terminal).__name__
+        raise ConfigError("body.type", kind, f'"towjax {command}" needs a towed vehicle: '
+                          'set body.type = "vehicle"')
+    return terminal
+
+
+def _matrix_text(m: Any, labels: Sequence[str] | None = None, fmt: str = "{:>11.4g}") -> str:
+    """A matrix as aligned text, optionally with row labels."""
+    m = np.asarray(m, dtype=float)
+    w = max((len(x) for x in labels), default=0) if labels else 0
+    lines = []
+    for i, row in enumerate(m):
+        label = f"{labels[i]:<{w}}  " if labels else ""
+        lines.append("    " + label + " ".join(fmt.format(x) for x in row))
+    return "\n".join(lines)
+
+
+def _vehicle_text(props: dict[str, Any], title: str) -> str:
+    """The table of ``towjax vehicle``."""
+
+    def vec(v: Sequence[float]) -> str:
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+    rows = [
+        ("mass", f"{props['mass_kg']:.2f}", "kg"),
+        ("displaced volume", f"{props['displaced_volume_m3']:.5f}", "m^3"),
+        ("weight", f"{props['weight_N']:.1f}", "N"),
+        ("buoyancy", f"{props['buoyancy_N']:.1f}", "N"),
+        ("wet weight", f"{props['wet_weight_N']:.1f}", "N"),
+        ("hull length x diameter",
+         f"{props['hull_length_m']:.3g} x {props['hull_diameter_m']:.3g}", "m"),
+        ("centre of gravity", vec(props["cg_m"]), "m (body axes: x fwd, z down)"),
+        ("centre of buoyancy", vec(props["cb_m"]), "m"),
+        ("tow point", vec(props["tow_point_m"]), "m"),
+    ]
+    dof = list(DOF_NAMES)
+    parts = [
+        _table(rows, title=title),
+        "  inertia tensor about the CG (kg m^2):",
+        _matrix_text(props["inertia_kg_m2"], ["x", "y", "z"]),
+        f"  added mass M_A ({props['added_mass_source']}; kg, kg m, kg m^2; "
+        f"{', '.join(dof)}):",
+        _matrix_text(props["added_mass"], dof),
+        "  rigid-body mass M_RB (about the body origin):",
+        _matrix_text(props["rigid_body_mass"], dof),
+        "  fins:",
+    ]
+    fin_rows = [("name", "orient.", "movable", "chord m", "span m", "area m^2", "AR",
+                 "CL_a /rad")]
+    for f in props["fins"]:
+        fin_rows.append((f["name"], f["orientation"], "yes" if f["movable"] else "no",
+                         f"{f['chord_m']:.3g}", f"{f['span_m']:.3g}", f"{f['area_m2']:.4g}",
+                         f"{f['aspect_ratio']:.4g}", f"{f['lift_slope_per_rad']:.4g}"))
+    widths = [max(len(r[i]) for r in fin_rows) for i in range(len(fin_rows[0]))]
+    parts += ["    " + "  ".join(c.ljust(w) if i < 3 else c.rjust(w)
+                                  for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+              for r in fin_rows]
+    names = props["control_names"]
+    parts.append("  controls (in input order): " + (", ".join(names) if names else "none"))
+    return "\n".join(parts)
+
+
+def cmd_vehicle(args: argparse.Namespace) -> int:
+    """``towjax vehicle``: derived properties of the configured vehicle."""
+    cfg = load_config(args.config)
+    props = vehicle_properties(_vehicle_of(cfg, "vehicle"), cfg.system.water)
+    if args.json:
+        print(json.dumps(_jsonable(props)))
+    else:
+        print(_vehicle_text(props, title=f"Vehicle: {args.config}"))
+    return 0
+
+
+def _finite(name: str, value: float, positive: bool = False) -> float:
+    if not math.isfinite(value) or (positive and not value > 0.0):
+        raise ConfigError(name, value, "must be a finite number" + (" > 0" if positive else ""))
+    return float(value)
+
+
+def cmd_trim(args: argparse.Namespace) -> int:
+    """``towjax trim``: the deflections that hold a depth and pitch in steady towing."""
+    from towjax.trim import trim
+
+    cfg = load_config(args.config)
+    vehicle = _vehicle_of(cfg, "trim")
+    names = vehicle.control_names
+    if len(names) != 2:
+        raise ConfigError("body.fin", list(names), "trim needs exactly two movable fins (main "
+                          f"wing and tail); the vehicle has {len(names)}")
+    depth = _finite("--depth", args.depth, positive=True)
+    pitch_deg = _finite("--pitch-deg", args.pitch_deg)
+    if args.guess_deg is not None:
+        guess = np.radians([_finite("--guess-deg", g) for g in args.guess_deg])
+    elif cfg.inputs is not None:
+        guess = np.asarray(as_schedule(cfg.inputs).at(0.0), dtype=float)
+    else:
+        guess = None
+    n = cfg.system.cable.n_segments
+    _info(f"trim for depth {depth:g} m, pitch {pitch_deg:g} deg ({n} segments) ...")
+    t0 = time.perf_counter()
+    deflections, outputs = trim(cfg.system, depth, math.radians(pitch_deg),
+                                guess=None if guess is None else np.asarray(guess))
+    wall = time.perf_counter() - t0
+    _info(f"trim done in {wall:.1f} s")
+    deg = np.degrees(np.asarray(deflections, dtype=float))
+    named = {k: float(v) for k, v in vehicle.describe(np.zeros(vehicle.n_unknowns),
+                                                      np.asarray(deflections)).items()
+             if k.startswith("delta_")}
+    out = np.asarray(outputs, dtype=float)
+    result = {
+        "target_depth_m": depth, "target_pitch_deg": pitch_deg,
+        **named,
+        "deflections_deg": [float(x) for x in deg],
+        "control_names": list(names),
+        "depth_m": float(out[0]), "pitch_deg": math.degrees(out[1]),
+        "roll_deg": math.degrees(out[2]),
+        "n_segments": int(n), "wall_s": wall,
+    }
+    if args.json:
+        print(json.dumps(_jsonable(result)))
+    else:
+        rows = [("target depth", f"{depth:.2f}", "m"),
+                ("target pitch", f"{pitch_deg:.3f}", "deg"),
+                *[(f"deflection {k[len('delta_'):-len('_deg')]}", _fixed(v, 4), "deg")
+                  for k, v in named.items()],
+                ("achieved depth", _fixed(result["depth_m"], 4), "m"),
+                ("achieved pitch", _fixed(result["pitch_deg"], 5), "deg"),
+                ("achieved roll", _fixed(result["roll_deg"], 5), "deg"),
+                ("segments", f"{n:d}", "")]
+        print(_table(rows, title=f"Trim: {args.config}"))
     return 0
 
 
@@ -222,6 +393,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gen-alpha", type=float, metavar="RHO",
                    help="use the generalized-alpha scheme with rho_inf = RHO in [0, 1]")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("vehicle", help="derived properties of the configured vehicle",
+                       description="Print the mass, displaced volume, CG, CB, inertia, "
+                       "added-mass and rigid-body mass matrices and the fins' area, aspect "
+                       "ratio and lift slope of the vehicle of CONFIG.toml.")
+    p.add_argument("config", metavar="CONFIG.toml", help="run configuration (TOML)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (and nothing else) on stdout")
+    p.set_defaults(func=cmd_vehicle)
+
+    p = sub.add_parser("trim", help="fin deflections that hold a depth and pitch",
+                       description="Solve for the main-wing and tail deflections that hold "
+                       "the vehicle of CONFIG.toml at depth D with pitch P in steady towing.")
+    p.add_argument("config", metavar="CONFIG.toml", help="run configuration (TOML)")
+    p.add_argument("--depth", type=float, required=True, metavar="D",
+                   help="target depth of the vehicle, m (positive down)")
+    p.add_argument("--pitch-deg", type=float, default=0.0, metavar="P",
+                   help="target pitch, deg, nose up positive (default 0)")
+    p.add_argument("--guess-deg", type=float, nargs=2, metavar=("MAIN", "TAIL"),
+                   help="initial deflections, deg (default: the configured ones at t = 0)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (and nothing else) on stdout")
+    p.set_defaults(func=cmd_trim)
     return parser
 
 

@@ -17,10 +17,21 @@ Sections and keys::
                   Cdn, Cdt, Ca_normal, Ca_tangential, n_segments (integer >= 2),
                   grid_ratio (ds_{j+1}/ds_j from the body toward the ship)
     [water]       density (kg/m^3), gravity (m/s^2)
-    [body]        type = "point" (default) or "anchor"
+    [body]        type = "point" (default), "anchor" or "vehicle"
                   point:  mass (kg), volume (m^3), added_mass_coeff, drag_coeff,
                           ref_area (m^2), sphere_diameter (m)
                   anchor: tension (N), elevation_deg, azimuth_deg (steady end values)
+                  vehicle: preset = "paper" (default) | "none"; overrides mass (kg),
+                          volume (m^3), cg = [x, y, z], cb = [x, y, z] (m),
+                          inertia = 3x3 (kg m^2, about the CG), tow_point = [x, y, z]
+                          (m), hull_length, hull_diameter (m), hull_axial_cd,
+                          hull_crossflow_cd, added_mass = 6x6 (kg, kg m, kg m^2) or
+                          added_mass_file = "path.npz" (array under key "added_mass")
+    [[body.fin]]  (vehicle) name, chord (m), span (m), position = [x, y, z] (m),
+                  orientation = "horizontal" | "vertical", movable (bool),
+                  thickness_ratio, lift_effectiveness, cd0, oswald, stall_angle_deg
+    [controls]    (vehicle) delta_main_deg, delta_tail_deg (constant deflections, deg),
+                  or schedule = [[t_s, delta_main_deg, delta_tail_deg], ...] (knots)
     [ship]        speed (m/s), heading_deg (from +X toward +Y, i.e. to starboard),
                   speed_schedule = [[t_s, speed_m_s], ...] (knots; overrides speed),
                   interpolation = "linear" | "cosine" (speed and heading schedules),
@@ -45,13 +56,42 @@ Choices where the keys interact:
   ``turn_end_s`` (default: never ends). With ``interpolation = "cosine"`` the ramp
   is a cosine blend (``turn_rate_deg_s`` is then the mean rate) and ``turn_end_s``
   is required.
-- Relative paths (``output.directory``) are relative to the current directory.
+- Relative paths: ``output.directory`` is relative to the current directory,
+  ``body.added_mass_file`` relative to the configuration file's folder.
+
+The vehicle (``[body] type = "vehicle"``, a :class:`~towjax.vehicle.Vehicle`; body
+axes x forward, y starboard, z down, origin at the hull centre):
+
+- ``preset = "paper"`` starts from :func:`towjax.presets.paper_vehicle` (the
+  paper's Table 1 with the calibrated volume and CG) and every key given replaces
+  the preset's value. ``preset = "none"`` starts from nothing: ``mass``,
+  ``hull_length``, ``hull_diameter``, ``tow_point`` and the ``[[body.fin]]``
+  tables are required (``fin = []`` for a body without fins); ``volume``, ``cb``,
+  ``cg``, ``inertia`` and the added mass not given are derived from the geometry
+  as :class:`~towjax.vehicle.Vehicle` documents, and the drag coefficients take its
+  defaults.
+- ``[[body.fin]]`` tables, when given, replace the preset's fins. Each needs
+  ``chord``, ``span`` and ``position``; ``name`` defaults to ``fin<i>``,
+  ``orientation`` to "horizontal", ``movable`` to false and the section
+  coefficients to :class:`~towjax.vehicle.Fin`'s defaults.
+- ``[controls]`` gives the deflections (deg; the TOML values are converted to rad)
+  of the two movable fins in their order among the fins: the first is the main
+  wing (``delta_main_deg``), the second the tail (``delta_tail_deg``). Positive
+  deflections push the fin toward -z (MODEL.md section 5). Constant values or a
+  ``schedule`` of knots, held before the first and after the last knot and
+  interpolated as ``ship.interpolation`` says; not both. A key not given takes
+  the preset's value (paper: 7.0 and 0.4 deg) or 0. Without ``[controls]`` a
+  vehicle whose movable-fin count is not two has every movable fin at 0.
+- For a vehicle the default ``cable.grid_ratio`` is
+  :func:`towjax.presets.paper_grid_ratio` (n_segments) (segments refined toward
+  the vehicle) instead of 1.
 """
 
 import dataclasses
 import math
 import os
 import sys
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -59,15 +99,18 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from towjax import presets
 from towjax.cable import Cable
 from towjax.currents import UniformCurrent
 from towjax.errors import ConfigError
+from towjax.schedules import Schedule
 from towjax.schemes import BoxScheme, GeneralizedAlpha, Scheme
 from towjax.ship import ShipMotion
 from towjax.solver import NewtonOptions
 from towjax.system import TowSystem
 from towjax.terminals import Anchor, PointBody
-from towjax.validation import validate_system
+from towjax.validation import check_symmetric, validate_inputs, validate_system
+from towjax.vehicle import HORIZONTAL, VERTICAL, Fin, Vehicle
 from towjax.water import Water
 
 __all__ = ["OutputSettings", "RunConfig", "config_from_dict", "load_config", "make_scheme"]
@@ -107,6 +150,10 @@ class RunConfig:
         newton: :class:`~towjax.solver.NewtonOptions` of the time steps.
         output: :class:`OutputSettings`.
         source: the file the configuration was read from, if any.
+        inputs: the terminal's inputs (a vehicle's fin deflections, rad, in the
+            order of ``Vehicle.control_names``): a (n,) array (constant) or a
+            :class:`~towjax.schedules.Schedule`; None for a terminal without inputs.
+            Pass it to :func:`towjax.steady_state` and :func:`towjax.simulate`.
 
     The time settings are checked on construction (also by ``dataclasses.replace``),
     with the TOML names (``simulation.dt``, ...).
@@ -120,6 +167,7 @@ class RunConfig:
     newton: NewtonOptions = dataclasses.field(default_factory=NewtonOptions)
     output: OutputSettings = dataclasses.field(default_factory=OutputSettings)
     source: str | None = None
+    inputs: Any = None
 
     def __post_init__(self):
         _check_time_settings(self.dt, self.t_end, self.output_interval)
@@ -140,7 +188,17 @@ class RunConfig:
             "newton_tol": float(self.newton.tol),
             "max_newton_iterations": int(self.newton.max_iterations),
             "n_segments": int(self.system.cable.n_segments),
+            **({} if self.inputs is None else {"inputs_deg": _inputs_deg(self.inputs)}),
         }
+
+
+def _inputs_deg(inputs: Any) -> Any:
+    """Inputs in degrees for a JSON summary: a list, or {times_s, values_deg}."""
+    if isinstance(inputs, Schedule):
+        return {"times_s": np.asarray(inputs.times, dtype=float).tolist(),
+                "values_deg": np.degrees(np.asarray(inputs.values, dtype=float)).tolist(),
+                "interpolation": inputs.shape}
+    return np.degrees(np.asarray(inputs, dtype=float)).tolist()
 
 
 def _check_time_settings(dt: float, t_end: float, output_interval: float | None) -> None:
@@ -278,6 +336,19 @@ class _Section:
             raise ConfigError(f, v, "expected a non-empty array of numbers")
         return [_number(f"{f}[{i}]", x, minimum=minimum) for i, x in enumerate(v)]
 
+    def matrix(self, key: str, n: int, default: Any = None) -> Any:
+        """An n x n array of finite numbers (a list of n rows of n numbers)."""
+        if key not in self.table:
+            return default
+        v = self.table[key]
+        f = self.field(key)
+        if not isinstance(v, list) or len(v) != n or not all(
+                isinstance(row, list) and len(row) == n for row in v):
+            raise ConfigError(f, v, f"expected a {n}x{n} array (a list of {n} rows of {n} "
+                              "numbers)")
+        return [[_number(f"{f}[{i}][{j}]", x) for j, x in enumerate(row)]
+                for i, row in enumerate(v)]
+
 
 def _number(field: str, v: Any, *, minimum: float | None = None, strict: bool = False,
             maximum: float | None = None) -> float:
@@ -303,22 +374,33 @@ _WATER_KEYS = ("density", "gravity")
 _POINT_KEYS = ("type", "mass", "volume", "added_mass_coeff", "drag_coeff", "ref_area",
                "sphere_diameter")
 _ANCHOR_KEYS = ("type", "tension", "elevation_deg", "azimuth_deg")
+_VEHICLE_KEYS = ("type", "preset", "mass", "volume", "cg", "cb", "inertia", "tow_point",
+                 "hull_length", "hull_diameter", "hull_axial_cd", "hull_crossflow_cd",
+                 "added_mass", "added_mass_file", "fin")
+_FIN_KEYS = ("name", "chord", "span", "position", "orientation", "movable", "thickness_ratio",
+             "lift_effectiveness", "cd0", "oswald", "stall_angle_deg")
+_CONTROLS_KEYS = ("delta_main_deg", "delta_tail_deg", "schedule")
+#: Vehicle presets of ``body.preset``.
+VEHICLE_PRESETS = ("paper", "none")
 _SHIP_KEYS = ("speed", "heading_deg", "speed_schedule", "interpolation", "turn_rate_deg_s",
               "turn_start_s", "turn_end_s", "start_position")
 _CURRENT_KEYS = ("velocity",)
 _SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newton_tol",
                     "max_newton_iterations")
 _OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
-SECTIONS = ("cable", "water", "body", "ship", "current", "simulation", "output")
+SECTIONS = ("cable", "water", "body", "ship", "current", "controls", "simulation", "output")
 
 
-def _cable(sec: _Section) -> Cable:
+def _cable(sec: _Section, vehicle: bool = False) -> Cable:
+    """The cable; for a vehicle the default grid ratio is the paper preset's."""
     kw: dict[str, Any] = {}
     for key in ("length", "diameter", "mass_per_length", "EA", "grid_ratio"):
         kw[key] = sec.number(key, _default(Cable, key), minimum=0.0, strict=True)
     for key in ("Cdn", "Cdt", "Ca_normal", "Ca_tangential"):
         kw[key] = sec.number(key, _default(Cable, key), minimum=0.0)
     kw["n_segments"] = sec.integer("n_segments", _default(Cable, "n_segments"), minimum=2)
+    if vehicle and not sec.has("grid_ratio"):
+        kw["grid_ratio"] = presets.paper_grid_ratio(kw["n_segments"])
     return Cable(**kw)
 
 
@@ -327,11 +409,18 @@ def _water(sec: _Section) -> Water:
                     for k in _WATER_KEYS})
 
 
-def _body(table: Any) -> Any:
-    kind = "point"
+def _body_type(table: Any) -> str:
+    """``body.type`` ("point" when not given)."""
     if isinstance(table, Mapping) and "type" in table:
-        kind = _Section("body", {"type": table["type"]}, ("type",)).string(
-            "type", choices=("point", "anchor"))
+        return _Section("body", {"type": table["type"]}, ("type",)).string(
+            "type", choices=("point", "anchor", "vehicle"))
+    return "point"
+
+
+def _body(table: Any, base_dir: Path | None = None) -> Any:
+    kind = _body_type(table)
+    if kind == "vehicle":
+        return _vehicle(_Section("body", table, _VEHICLE_KEYS), base_dir)
     if kind == "anchor":
         sec = _Section("body", table, _ANCHOR_KEYS)
         return Anchor(
@@ -356,6 +445,161 @@ def _body(table: Any) -> Any:
             kw["ref_area"] = math.pi * r**2
     kw = {k: (float(_default(PointBody, k)) if v is None else v) for k, v in kw.items()}
     return PointBody(**kw)
+
+
+def _fin(sec: _Section, index: int) -> Fin:
+    """One ``[[body.fin]]`` table."""
+    for key in ("chord", "span", "position"):
+        if not sec.has(key):
+            raise ConfigError(sec.field(key), None, "required in every [[body.fin]] table")
+    kw: dict[str, Any] = {
+        "chord": sec.number("chord", minimum=0.0, strict=True),
+        "span": sec.number("span", minimum=0.0, strict=True),
+        "position": jnp.asarray(sec.vector("position", length=3), dtype=float),
+        "name": sec.string("name", f"fin{index}"),
+        "orientation": sec.string("orientation", HORIZONTAL, choices=(HORIZONTAL, VERTICAL)),
+        "movable": sec.boolean("movable", False),
+    }
+    for key in ("thickness_ratio", "lift_effectiveness", "cd0"):
+        kw[key] = sec.number(key, _default(Fin, key), minimum=0.0)
+    kw["oswald"] = sec.number("oswald", _default(Fin, "oswald"), minimum=0.0, strict=True)
+    stall = sec.number("stall_angle_deg", None, minimum=0.0, strict=True, maximum=90.0)
+    kw["stall_angle"] = _default(Fin, "stall_angle") if stall is None else math.radians(stall)
+    return Fin(**kw)
+
+
+def _fins(sec: _Section) -> tuple[Fin, ...] | None:
+    """The ``[[body.fin]]`` tables (None when not given)."""
+    if not sec.has("fin"):
+        return None
+    rows = sec.table["fin"]
+    if not isinstance(rows, list) or not all(isinstance(r, Mapping) for r in rows):
+        raise ConfigError("body.fin", rows, "expected [[body.fin]] tables (an array of "
+                          f"tables), got a {_type_name(rows)}")
+    fins = tuple(_fin(_Section(f"body.fin[{i}]", row, _FIN_KEYS), i)
+                 for i, row in enumerate(rows))
+    seen: dict[str, int] = {}
+    for i, f in enumerate(fins):
+        if f.name in seen:
+            raise ConfigError(f"body.fin[{i}].name", f.name,
+                              f"must be unique (body.fin[{seen[f.name]}] has the same name)")
+        seen[f.name] = i
+    return fins
+
+
+def _added_mass(sec: _Section, base_dir: Path | None) -> Any:
+    """``added_mass`` (6x6 list) or ``added_mass_file`` (.npz, key "added_mass"), or None."""
+    if sec.has("added_mass") and sec.has("added_mass_file"):
+        raise ConfigError("body.added_mass_file", sec.table["added_mass_file"],
+                          "give body.added_mass or body.added_mass_file, not both")
+    if sec.has("added_mass"):
+        m = np.asarray(sec.matrix("added_mass", 6), dtype=float)
+        check_symmetric("body.added_mass", m)
+        return jnp.asarray(m)
+    name = sec.string("added_mass_file", None)
+    if name is None:
+        return None
+    field = "body.added_mass_file"
+    path = Path(name)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    if not path.is_file():
+        raise ConfigError(field, name, f"no such file: {path}")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ConfigError(field, name, f"cannot be read as an .npz file: {exc}") from exc
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ConfigError(field, name, 'must be an .npz file holding an array "added_mass" '
+                          "(np.savez(path, added_mass=M))")
+    with data:
+        if "added_mass" not in data.files:
+            raise ConfigError(field, name, 'the .npz file holds no array "added_mass" '
+                              f"(it holds: {', '.join(data.files) or 'nothing'})")
+        try:
+            m = np.asarray(data["added_mass"])
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise ConfigError(field, name, f"cannot be read as an .npz file: {exc}") from exc
+    if m.shape != (6, 6) or m.dtype.kind not in "iuf" or not np.all(np.isfinite(m)):
+        raise ConfigError(field, name, '"added_mass" must be a 6x6 array of finite numbers, '
+                          f"got shape {m.shape}")
+    check_symmetric(field, m.astype(float))
+    return jnp.asarray(m, dtype=float)
+
+
+def _vehicle(sec: _Section, base_dir: Path | None) -> Vehicle:
+    """The towed vehicle of ``[body] type = "vehicle"`` (see the module docstring)."""
+    preset = sec.string("preset", "paper", choices=VEHICLE_PRESETS)
+    kw: dict[str, Any] = {}
+    for key in ("mass", "hull_length", "hull_diameter"):
+        kw[key] = sec.number(key, None, minimum=0.0, strict=True)
+    kw["volume"] = sec.number("volume", None, minimum=0.0, strict=True)
+    for key in ("hull_axial_cd", "hull_crossflow_cd"):
+        kw[key] = sec.number(key, None, minimum=0.0)
+    for key in ("tow_point", "cg", "cb"):
+        v = sec.vector(key, None, length=3)
+        kw[key] = None if v is None else jnp.asarray(v, dtype=float)
+    inertia = sec.matrix("inertia", 3)
+    if inertia is not None:
+        check_symmetric("body.inertia", np.asarray(inertia, dtype=float))
+        kw["inertia"] = jnp.asarray(inertia, dtype=float)
+    kw["added_mass"] = _added_mass(sec, base_dir)
+    kw["fins"] = _fins(sec)
+    given = {k: v for k, v in kw.items() if v is not None}
+    if kw["volume"] is not None:
+        given["volume"] = jnp.asarray(kw["volume"], dtype=float)
+    if preset == "paper":
+        return dataclasses.replace(presets.paper_vehicle(), **given)
+    for key in ("mass", "hull_length", "hull_diameter", "tow_point", "fin"):
+        if not sec.has(key):
+            raise ConfigError(f"body.{key}", None, 'required when body.preset = "none"'
+                              + (" (fin = [] for a body without fins)" if key == "fin" else ""))
+    return Vehicle(**given)
+
+
+def _controls(sec: _Section, terminal: Any, preset: str | None, shape: str) -> Any:
+    """The inputs of ``[controls]`` (rad; an array or a Schedule), None without a vehicle."""
+    if not isinstance(terminal, Vehicle):
+        if sec.table:
+            raise ConfigError("controls", sec.table,
+                              'only a vehicle has controls (body.type = "vehicle")')
+        return None
+    names = terminal.control_names
+    n = len(names)
+    if not sec.table and n != 2:
+        return jnp.zeros(n)
+    if n != 2:
+        raise ConfigError("controls", sec.table,
+                          "gives the deflections of two movable fins (main wing and tail), "
+                          f"but the vehicle has {n} movable fin(s)"
+                          + (f" ({', '.join(names)})" if names else "")
+                          + "; set movable = true on exactly two [[body.fin]] tables")
+    defaults = presets.PAPER_DEFLECTIONS if preset == "paper" else (0.0, 0.0)
+    if sec.has("schedule"):
+        for key in ("delta_main_deg", "delta_tail_deg"):
+            if sec.has(key):
+                raise ConfigError(sec.field(key), sec.table[key],
+                                  "give constant deflections or controls.schedule, not both")
+        f = sec.field("schedule")
+        rows = sec.table["schedule"]
+        if not isinstance(rows, list) or not rows:
+            raise ConfigError(f, rows, "expected a non-empty array of "
+                              "[t_s, delta_main_deg, delta_tail_deg] rows")
+        times, values = [], []
+        for i, row in enumerate(rows):
+            if not isinstance(row, list) or len(row) != 3:
+                raise ConfigError(f"{f}[{i}]", row,
+                                  "expected a row [t_s, delta_main_deg, delta_tail_deg]")
+            times.append(_number(f"{f}[{i}][0]", row[0]))
+            values.append([_number(f"{f}[{i}][{j}]", row[j]) for j in (1, 2)])
+        inputs: Any = Schedule(times=jnp.asarray(times, dtype=float),
+                               values=jnp.deg2rad(jnp.asarray(values, dtype=float)),
+                               shape=shape)
+    else:
+        deg = [sec.number("delta_main_deg", defaults[0]),
+               sec.number("delta_tail_deg", defaults[1])]
+        inputs = jnp.deg2rad(jnp.asarray(deg, dtype=float))
+    return validate_inputs(terminal, inputs)
 
 
 def _speed_schedule(sec: _Section) -> tuple[list[float], list[float]] | None:
@@ -430,7 +674,8 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
 
     Args:
         data: mapping of section name -> table (as :func:`tomllib.load` returns).
-        source: where ``data`` came from (recorded in the result).
+        source: where ``data`` came from (recorded in the result; relative
+            ``body.added_mass_file`` paths are relative to its folder).
 
     Raises:
         ConfigError: an unknown section or key, a value of the wrong type or out of
@@ -447,13 +692,19 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     def section(name: str, keys: tuple[str, ...]) -> _Section:
         return _Section(name, data.get(name, {}), keys)
 
-    cable = _cable(section("cable", _CABLE_KEYS))
+    base_dir = None if source is None else Path(source).parent
+    body_table = data.get("body", {})
+    is_vehicle = _body_type(body_table) == "vehicle"
+    cable = _cable(section("cable", _CABLE_KEYS), vehicle=is_vehicle)
     water = _water(section("water", _WATER_KEYS))
-    body = _body(data.get("body", {}))
+    body = _body(body_table, base_dir)
     ship = _ship(section("ship", _SHIP_KEYS))
     current = _current(section("current", _CURRENT_KEYS))
     system = validate_system(TowSystem(cable=cable, terminal=body, ship=ship, water=water,
                                        current=current))
+    preset = (_Section("body", body_table, _VEHICLE_KEYS).string("preset", "paper")
+              if is_vehicle else None)
+    inputs = _controls(section("controls", _CONTROLS_KEYS), body, preset, ship.shape)
 
     sim = section("simulation", _SIMULATION_KEYS)
     dt = sim.number("dt", _default(RunConfig, "dt"), minimum=0.0, strict=True)
@@ -468,7 +719,7 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     output = _output(section("output", _OUTPUT_KEYS))
     return RunConfig(system=system, dt=dt, t_end=t_end, output_interval=interval,
                      scheme=scheme, newton=newton, output=output,
-                     source=None if source is None else str(source))
+                     source=None if source is None else str(source), inputs=inputs)
 
 
 def _tomllib():

@@ -85,19 +85,25 @@ def plot_cable_snapshots(results: Any, times: Sequence[float] | None = None, ax:
 
 
 def plot_time_histories(results: Any, fig: Any = None):
-    """Body depth, layback, top and bottom tension and Newton iterations vs time.
+    """Body depth, layback, top and bottom tension and Newton iterations vs time; for
+    a vehicle (``results.extra`` holds its outputs) also its roll and pitch and the
+    fin deflections.
 
     Args:
         results: :class:`~towjax.results.Results` of a run.
         fig: an empty figure to draw on (default: a new one).
 
     Returns:
-        The figure (four panels with a shared time axis, s).
+        The figure (four panels, six for a vehicle, with a shared time axis, s).
     """
     plt = _pyplot()
+    extra = dict(getattr(results, "extra", {}) or {})
+    attitude = [k for k in ("roll_deg", "pitch_deg") if k in extra]
+    deflections = [k for k in extra if k.startswith("delta_") and k.endswith("_deg")]
+    n_panels = 4 + bool(attitude) + bool(deflections)
     if fig is None:
-        fig = plt.figure(figsize=(8, 9), layout="constrained")
-    axes = fig.subplots(4, 1, sharex=True)
+        fig = plt.figure(figsize=(8, 9 + 2 * (n_panels - 4)), layout="constrained")
+    axes = list(np.atleast_1d(fig.subplots(n_panels, 1, sharex=True)))
     t = np.asarray(results.t)
     axes[0].plot(t, results.depth, color="C0")
     axes[0].set_ylabel("body depth (m)")
@@ -108,10 +114,23 @@ def plot_time_histories(results: Any, fig: Any = None):
     axes[2].plot(t, np.asarray(results.bottom_tension) / 1e3, color="C2", label="bottom (body)")
     axes[2].set_ylabel("tension (kN)")
     axes[2].legend(fontsize="small")
-    axes[3].plot(np.asarray(results.step_t), np.asarray(results.newton_iterations),
+    k = 3
+    if attitude:
+        for key in attitude:
+            axes[k].plot(t, np.asarray(extra[key]), label=key[:-len("_deg")])
+        axes[k].set_ylabel("attitude (deg)")
+        axes[k].legend(fontsize="small")
+        k += 1
+    if deflections:
+        for key in deflections:
+            axes[k].plot(t, np.asarray(extra[key]), label=key[len("delta_"):-len("_deg")])
+        axes[k].set_ylabel("fin deflection (deg)")
+        axes[k].legend(fontsize="small")
+        k += 1
+    axes[k].plot(np.asarray(results.step_t), np.asarray(results.newton_iterations),
                  drawstyle="steps-post", color="C4", lw=0.8)
-    axes[3].set_ylabel("Newton iterations\nper step")
-    axes[3].set_xlabel("time (s)")
+    axes[k].set_ylabel("Newton iterations\nper step")
+    axes[k].set_xlabel("time (s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     return fig

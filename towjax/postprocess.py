@@ -12,10 +12,17 @@ from typing import Any
 import numpy as np
 
 from towjax.frames import tangent
+from towjax.hydrodynamics import lift_slope
+from towjax.schedules import as_schedule
 from towjax.steady import SteadyState
 from towjax.system import TowSystem
+from towjax.water import Water
 
-__all__ = ["angle_below_horizontal", "horizontal_distance", "steady_shape", "steady_summary"]
+__all__ = ["DOF_NAMES", "angle_below_horizontal", "horizontal_distance", "steady_shape",
+           "steady_summary", "terminal_outputs", "vehicle_properties"]
+
+#: Order of the body-axis degrees of freedom of the 6x6 mass matrices.
+DOF_NAMES = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 
 
 def horizontal_distance(positions: Any, ship_position: Any) -> np.ndarray:
@@ -56,13 +63,44 @@ def steady_shape(steady: SteadyState, system: TowSystem) -> dict[str, np.ndarray
     }
 
 
-def steady_summary(steady: SteadyState, system: TowSystem) -> dict[str, Any]:
+def terminal_outputs(system: TowSystem, z: Any, inputs: Any = None, time: float = 0.0
+                     ) -> dict[str, float]:
+    """The terminal's named outputs (``describe``) at one state, as floats.
+
+    For a :class:`~towjax.vehicle.Vehicle`: roll_deg, pitch_deg, yaw_deg and one
+    ``delta_..._deg`` per movable fin (delta_main_deg, delta_tail_deg). ``inputs``
+    (rad; an array or a :class:`~towjax.schedules.Schedule`, evaluated at ``time``
+    in s) are the deflections the state was computed with; when they are not given
+    or do not match the movable fins, the deflections are reported as NaN. A
+    terminal without ``describe`` gives {}.
+    """
+    describe = getattr(system.terminal, "describe", None)
+    if describe is None:
+        return {}
+    n = len(getattr(system.terminal, "control_names", ()))
+    u = np.full(n, np.nan) if inputs is None else np.asarray(as_schedule(inputs).at(time),
+                                                             dtype=float)
+    if u.shape != (n,):
+        u = np.full(n, np.nan)
+    return {k: float(v) for k, v in describe(np.asarray(z, dtype=float), u).items()}
+
+
+def steady_summary(steady: SteadyState, system: TowSystem, inputs: Any = None
+                   ) -> dict[str, Any]:
     """Scalar summary of a steady state (JSON-ready, SI units).
 
     Keys: depth_m (body depth below the surface), layback_m, top_tension_N (at the
     ship), bottom_tension_N (at the body), top_angle_deg and bottom_angle_deg
     (below the horizontal), n_segments, cable_length_m, ship_speed_m_s,
-    body_position_m ([X, Y, Z]), newton_iterations, newton_residual.
+    body_position_m ([X, Y, Z]), newton_iterations, newton_residual; for a
+    terminal with named outputs (a vehicle) also those of :func:`terminal_outputs`
+    (roll_deg, pitch_deg, yaw_deg, delta_main_deg, delta_tail_deg).
+
+    Args:
+        steady: the steady state.
+        system: the system it belongs to.
+        inputs: the terminal inputs it was computed with (a vehicle's deflections,
+            rad), to report them.
     """
     st = steady.state
     y = np.asarray(st.y)
@@ -82,4 +120,64 @@ def steady_summary(steady: SteadyState, system: TowSystem) -> dict[str, Any]:
         "body_position_m": [float(v) for v in body],
         "newton_iterations": int(steady.newton_iterations),
         "newton_residual": float(steady.newton_residual),
+        **terminal_outputs(system, st.z, inputs, time=float(st.time)),
+    }
+
+
+def _matrix(m: Any) -> list[list[float]]:
+    return [[float(x) for x in row] for row in np.asarray(m, dtype=float)]
+
+
+def _vector(v: Any) -> list[float]:
+    return [float(x) for x in np.asarray(v, dtype=float)]
+
+
+def vehicle_properties(vehicle: Any, water: Water) -> dict[str, Any]:
+    """Derived properties of a :class:`~towjax.vehicle.Vehicle` (JSON-ready, SI units).
+
+    Body axes x forward, y starboard, z down, origin at the hull centre; the 6x6
+    matrices are in the DOF order :data:`DOF_NAMES` (units kg, kg m, kg m^2 by block).
+
+    Keys: mass_kg, displaced_volume_m3, weight_N (m g), buoyancy_N (rho g Vol),
+    wet_weight_N (weight - buoyancy), cg_m, cb_m, tow_point_m, hull_length_m,
+    hull_diameter_m, inertia_kg_m2 (3x3 about the CG), added_mass (6x6 M_A;
+    ``added_mass_source`` "given" or "strip theory"), rigid_body_mass (6x6 M_RB about
+    the body origin), mass_matrix (M_RB + M_A), dof_order, control_names (the movable
+    fins, in the order of the control inputs) and fins: per fin name, orientation,
+    movable, chord_m, span_m, area_m2, aspect_ratio (span / chord),
+    lift_slope_per_rad (finite-wing CL_alpha(AR), before the lift effectiveness),
+    lift_effectiveness, position_m.
+    """
+    m_rb = np.asarray(vehicle.rigid_body_mass(), dtype=float)
+    m_a = np.asarray(vehicle.added_mass_matrix(water), dtype=float)
+    volume = float(vehicle.displaced_volume())
+    weight = float(vehicle.mass) * float(water.gravity)
+    buoyancy = float(water.density) * float(water.gravity) * volume
+    fins = []
+    for f in vehicle.fins:
+        ar = float(f.aspect_ratio())
+        fins.append({
+            "name": f.name, "orientation": f.orientation, "movable": bool(f.movable),
+            "chord_m": float(f.chord), "span_m": float(f.span), "area_m2": float(f.area()),
+            "aspect_ratio": ar, "lift_slope_per_rad": float(lift_slope(ar)),
+            "lift_effectiveness": float(f.lift_effectiveness),
+            "position_m": _vector(f.position),
+        })
+    return {
+        "mass_kg": float(vehicle.mass),
+        "displaced_volume_m3": volume,
+        "weight_N": weight, "buoyancy_N": buoyancy, "wet_weight_N": weight - buoyancy,
+        "cg_m": _vector(vehicle.centre_of_gravity()),
+        "cb_m": _vector(vehicle.centre_of_buoyancy()),
+        "tow_point_m": _vector(vehicle.tow_point),
+        "hull_length_m": float(vehicle.hull_length),
+        "hull_diameter_m": float(vehicle.hull_diameter),
+        "inertia_kg_m2": _matrix(vehicle.inertia_cg()),
+        "added_mass": _matrix(m_a),
+        "added_mass_source": "given" if vehicle.added_mass is not None else "strip theory",
+        "rigid_body_mass": _matrix(m_rb),
+        "mass_matrix": _matrix(m_rb + m_a),
+        "dof_order": list(DOF_NAMES),
+        "control_names": list(vehicle.control_names),
+        "fins": fins,
     }

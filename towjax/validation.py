@@ -3,6 +3,8 @@
 :func:`validate_system` raises :class:`~towjax.errors.ConfigError` naming the
 offending field with the dotted names of the TOML configuration
 (``cable.length``, ``water.density``, ``body.mass``, ...; see :mod:`towjax.config`).
+A :class:`~towjax.vehicle.Vehicle`'s fins are named ``body.fin[i].<key>``
+(``body.fin[1].chord``), its stall angle ``body.fin[i].stall_angle_deg`` (in deg).
 The ship's schedules are named after :class:`~towjax.ship.ShipMotion`'s attributes
 (``ship.speed_times``, ``ship.speeds``, ``ship.heading_times``, ``ship.headings``,
 ``ship.start_position``); :mod:`towjax.config` checks the TOML-level ship keys
@@ -24,23 +26,31 @@ import numpy as np
 from towjax.cable import Cable
 from towjax.currents import UniformCurrent
 from towjax.errors import ConfigError
+from towjax.schedules import Schedule
 from towjax.ship import ShipMotion
 from towjax.system import TowSystem
 from towjax.terminals import Anchor, PointBody
+from towjax.vehicle import HORIZONTAL, VERTICAL, Vehicle
 from towjax.water import Water
 
 __all__ = [
     "check_array",
     "check_integer",
     "check_number",
+    "check_symmetric",
     "is_traced",
     "validate_cable",
     "validate_current",
+    "validate_inputs",
     "validate_ship",
     "validate_system",
     "validate_terminal",
+    "validate_vehicle",
     "validate_water",
 ]
+
+#: Relative tolerance of the symmetry check of mass and inertia matrices.
+SYMMETRY_RTOL = 1e-9
 
 
 def is_traced(value: Any) -> bool:
@@ -127,6 +137,27 @@ def check_array(field: str, value: Any, *, shape: tuple[int | None, ...] | None 
     return arr
 
 
+def check_symmetric(field: str, value: Any, *, positive_definite: bool = False) -> None:
+    """Check that a square matrix is finite and symmetric (to ``SYMMETRY_RTOL`` of its
+    largest entry), optionally positive definite. A traced value is accepted unchecked."""
+    if is_traced(value):
+        return
+    m = check_array(field, value)
+    if m.ndim != 2 or m.shape[0] != m.shape[1]:
+        raise ConfigError(field, _plain(m), f"must be a square matrix, got shape {m.shape}")
+    scale = float(np.max(np.abs(m))) if m.size else 0.0
+    asym = float(np.max(np.abs(m - m.T))) if m.size else 0.0
+    if asym > SYMMETRY_RTOL * scale:
+        i, j = np.unravel_index(int(np.argmax(np.abs(m - m.T))), m.shape)
+        raise ConfigError(field, _plain(m), f"must be symmetric: entry [{i}][{j}] = "
+                          f"{m[i, j]:g} but [{j}][{i}] = {m[j, i]:g}")
+    if positive_definite:
+        eig = np.linalg.eigvalsh(0.5 * (m + m.T))
+        if not eig[0] > 0.0:
+            raise ConfigError(field, _plain(m), "must be positive definite (smallest "
+                              f"eigenvalue {eig[0]:.4g})")
+
+
 def _plain(arr: np.ndarray) -> Any:
     """Array as nested Python lists (readable in error messages)."""
     return np.asarray(arr).tolist()
@@ -153,6 +184,7 @@ def validate_terminal(terminal: Any, prefix: str = "body") -> None:
 
     - :class:`PointBody`: mass > 0 (kg), volume >= 0 (m^3), added_mass_coeff >= 0,
       drag_coeff >= 0, ref_area >= 0 (m^2).
+    - :class:`~towjax.vehicle.Vehicle`: see :func:`validate_vehicle`.
     - :class:`Anchor`: tension > 0 (N); elevation and azimuth finite (reported in
       degrees as ``body.elevation_deg`` / ``body.azimuth_deg``); velocity (3,) finite.
     - anything else: every array leaf finite.
@@ -161,6 +193,8 @@ def validate_terminal(terminal: Any, prefix: str = "body") -> None:
         check_number(f"{prefix}.mass", terminal.mass, minimum=0.0, strict=True)
         for name in ("volume", "added_mass_coeff", "drag_coeff", "ref_area"):
             check_number(f"{prefix}.{name}", getattr(terminal, name), minimum=0.0)
+    elif isinstance(terminal, Vehicle):
+        validate_vehicle(terminal, prefix)
     elif isinstance(terminal, Anchor):
         check_number(f"{prefix}.tension", terminal.tension, minimum=0.0, strict=True)
         for name in ("elevation", "azimuth"):
@@ -171,6 +205,113 @@ def validate_terminal(terminal: Any, prefix: str = "body") -> None:
         check_array(f"{prefix}.velocity", terminal.velocity, shape=(3,))
     else:
         _validate_leaves(terminal, prefix)
+
+
+def validate_vehicle(vehicle: Vehicle, prefix: str = "body") -> None:
+    """A towed vehicle (body axes x forward, z down, origin at the hull centre).
+
+    - mass, hull_length, hull_diameter > 0 (kg, m); volume > 0 (m^3) if given;
+      hull_axial_cd, hull_crossflow_cd >= 0;
+    - tow_point (3,) finite and no farther than one hull length from the hull
+      centre (m); cg, cb (3,) finite if given;
+    - inertia (3, 3) symmetric positive definite (kg m^2) if given; added_mass
+      (6, 6) symmetric if given, and then M_RB + M_A positive definite;
+    - each fin ``body.fin[i]``: chord, span > 0 (m); position (3,) finite;
+      orientation "horizontal" or "vertical"; thickness_ratio, lift_effectiveness,
+      cd0 >= 0; oswald > 0; stall angle in (0, 90] deg; names unique.
+    """
+    for name in ("mass", "hull_length", "hull_diameter"):
+        check_number(f"{prefix}.{name}", getattr(vehicle, name), minimum=0.0, strict=True)
+    for name in ("hull_axial_cd", "hull_crossflow_cd"):
+        check_number(f"{prefix}.{name}", getattr(vehicle, name), minimum=0.0)
+    if vehicle.volume is not None:
+        check_number(f"{prefix}.volume", vehicle.volume, minimum=0.0, strict=True)
+    tow = check_array(f"{prefix}.tow_point", vehicle.tow_point, shape=(3,))
+    if tow is not None and not is_traced(vehicle.hull_length):
+        length = float(vehicle.hull_length)
+        distance = float(np.linalg.norm(tow))
+        if distance > length:
+            raise ConfigError(f"{prefix}.tow_point", _plain(tow),
+                              f"is {distance:.4g} m from the hull centre, farther than one "
+                              f"hull length ({length:g} m): body axes are x forward, z down, "
+                              "origin at the hull centre")
+    for name in ("cg", "cb"):
+        if getattr(vehicle, name) is not None:
+            check_array(f"{prefix}.{name}", getattr(vehicle, name), shape=(3,))
+    if vehicle.inertia is not None:
+        check_array(f"{prefix}.inertia", vehicle.inertia, shape=(3, 3))
+        check_symmetric(f"{prefix}.inertia", vehicle.inertia, positive_definite=True)
+    if vehicle.added_mass is not None:
+        check_array(f"{prefix}.added_mass", vehicle.added_mass, shape=(6, 6))
+        check_symmetric(f"{prefix}.added_mass", vehicle.added_mass)
+    names: dict[str, int] = {}
+    for i, fin in enumerate(vehicle.fins):
+        f = f"{prefix}.fin[{i}]"
+        if fin.orientation not in (HORIZONTAL, VERTICAL):
+            raise ConfigError(f"{f}.orientation", fin.orientation,
+                              f'must be "{HORIZONTAL}" or "{VERTICAL}"')
+        for name in ("chord", "span", "oswald"):
+            check_number(f"{f}.{name}", getattr(fin, name), minimum=0.0, strict=True)
+        for name in ("thickness_ratio", "lift_effectiveness", "cd0"):
+            check_number(f"{f}.{name}", getattr(fin, name), minimum=0.0)
+        check_array(f"{f}.position", fin.position, shape=(3,))
+        if not is_traced(fin.stall_angle):
+            stall = math.degrees(_scalar(f"{f}.stall_angle_deg", fin.stall_angle))
+            check_number(f"{f}.stall_angle_deg", stall, minimum=0.0, strict=True)
+            if stall > 90.0:
+                raise ConfigError(f"{f}.stall_angle_deg", stall, "must be at most 90 deg")
+        if fin.name in names:
+            raise ConfigError(f"{f}.name", fin.name,
+                              f"must be unique ({prefix}.fin[{names[fin.name]}] has the same "
+                              "name)")
+        names[fin.name] = i
+
+
+def _validate_mass_matrix(vehicle: Vehicle, water: Water, prefix: str = "body") -> None:
+    """M_RB + M_A positive definite when the added mass is given (strip theory always is)."""
+    if vehicle.added_mass is None or is_traced(vehicle) or is_traced(water):
+        return
+    total = np.asarray(vehicle.mass_matrix(water), dtype=float)
+    eig = np.linalg.eigvalsh(0.5 * (total + total.T))
+    if not eig[0] > 0.0:
+        raise ConfigError(f"{prefix}.added_mass", _plain(np.asarray(vehicle.added_mass)),
+                          "makes M_RB + M_A not positive definite (smallest eigenvalue "
+                          f"{eig[0]:.4g}); the added mass of a body in an ideal fluid is "
+                          "positive semi-definite")
+
+
+def validate_inputs(terminal: Any, inputs: Any, prefix: str = "controls") -> Any:
+    """Check a terminal's inputs against it; returns them unchanged.
+
+    ``inputs`` is None, an array or a :class:`~towjax.schedules.Schedule`. For a
+    :class:`~towjax.vehicle.Vehicle` there must be one input per movable fin
+    (``Vehicle.control_names``); a schedule's knot times must be strictly increasing
+    and its values (K, n) finite. Errors name ``controls`` (the count),
+    ``controls.schedule`` (the knots) or ``controls.deflections`` (constant values).
+    """
+    if inputs is None or is_traced(inputs):
+        return inputs
+    if isinstance(inputs, Schedule):
+        field = f"{prefix}.schedule"
+        t = check_array(field, inputs.times, shape=(None,))
+        if t is not None and np.any(np.diff(t) <= 0.0):
+            raise ConfigError(field, _plain(t), "knot times must be strictly increasing")
+        v = check_array(field, inputs.values, shape=(None, None))
+        if t is not None and v is not None and v.shape[0] != t.shape[0]:
+            raise ConfigError(field, _plain(v), f"needs one row of values per knot time "
+                              f"({t.shape[0]}), got {v.shape[0]}")
+        count = v.shape[1]
+    else:
+        v = check_array(f"{prefix}.deflections", inputs, shape=(None,)) \
+            if np.size(inputs) else np.zeros(0)
+        count = v.shape[0]
+    if isinstance(terminal, Vehicle):
+        names = terminal.control_names
+        if count != len(names):
+            raise ConfigError(prefix, count,
+                              f"gives {count} deflection(s), but the vehicle has {len(names)} "
+                              "movable fin(s)" + (f" ({', '.join(names)})" if names else ""))
+    return inputs
 
 
 def validate_ship(ship: ShipMotion, prefix: str = "ship") -> None:
@@ -221,6 +362,8 @@ def validate_system(system: TowSystem) -> TowSystem:
     validate_cable(system.cable)
     validate_water(system.water)
     validate_terminal(system.terminal)
+    if isinstance(system.terminal, Vehicle):
+        _validate_mass_matrix(system.terminal, system.water)
     validate_ship(system.ship)
     validate_current(system.current)
     return system
