@@ -6,14 +6,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from reference_vehicle import paper_params, vehicle_equilibrium_reference
 from scipy.integrate import solve_ivp
 
 import towjax as tj
 from towjax import hydrodynamics as hd
 from towjax import presets
 from towjax.frames import euler_matrix
-
-from reference_vehicle import paper_params, vehicle_equilibrium_reference
 
 WATER = tj.Water(1025.0, 9.81)
 

@@ -368,10 +368,6 @@ def test_cli_run_vehicle_columns(run_dir):
     assert set(VEHICLE_COLUMNS) <= set(res.extra)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "Vehicle.equilibrium's step limit 0.2 / (max|dx| + 1e-300) has an infinite forward "
-    "derivative once its Newton update is exactly zero, so trim's Jacobian can be NaN "
-    "(physics fix pending; the CLI code path is right)"))
 def test_cli_trim_newton_from_a_guess(run_dir, small_config):
     rc, out, err = _main("trim", str(small_config), "--depth", "253.6", "--guess-deg", "6.0",
                          "0.2", "--json")

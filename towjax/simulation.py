@@ -33,7 +33,7 @@ from towjax.system import (
     step_jacobian,
     step_residual,
 )
-from towjax.validation import validate_system
+from towjax.validation import validate_inputs, validate_system
 
 
 def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array,
@@ -165,6 +165,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         progress: print a progress bar to stderr.
     """
     validate_system(system)
+    validate_inputs(system.terminal, inputs)
     dt = _check_positive("dt", dt)
     t_end = _check_positive("t_end", t_end)
     output_interval = dt if output_interval is None else _check_positive(

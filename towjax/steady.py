@@ -37,7 +37,7 @@ from towjax.system import (
     step_jacobian,
     step_residual,
 )
-from towjax.validation import validate_system
+from towjax.validation import validate_inputs, validate_system
 
 
 @jax.tree_util.register_dataclass
@@ -157,6 +157,7 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
         ConvergenceError: the discrete polish did not converge.
     """
     validate_system(system)
+    validate_inputs(system.terminal, inputs)
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)

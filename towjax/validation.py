@@ -289,7 +289,13 @@ def validate_inputs(terminal: Any, inputs: Any, prefix: str = "controls") -> Any
     and its values (K, n) finite. Errors name ``controls`` (the count),
     ``controls.schedule`` (the knots) or ``controls.deflections`` (constant values).
     """
-    if inputs is None or is_traced(inputs):
+    if is_traced(inputs):
+        return inputs
+    if inputs is None:
+        names = getattr(terminal, "control_names", ())
+        if names:
+            raise ConfigError(prefix, None, f"the vehicle needs {len(names)} deflection(s) "
+                              f"({', '.join(names)}), in rad")
         return inputs
     if isinstance(inputs, Schedule):
         field = f"{prefix}.schedule"

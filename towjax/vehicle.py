@@ -288,7 +288,8 @@ class Vehicle:
 
         def newton(_, x):
             dx = jnp.linalg.solve(jax.jacfwd(f)(x), -f(x))
-            return x + dx * jnp.minimum(1.0, 0.2 / (jnp.max(jnp.abs(dx)) + 1e-300))
+            # at most 0.2 rad per update; smooth where dx -> 0, so derivatives stay finite
+            return x + dx * (0.2 / jnp.maximum(jnp.max(jnp.abs(dx)), 0.2))
 
         return jax.lax.fori_loop(0, iterations, newton, x0)
 
