@@ -63,7 +63,8 @@ def real_step(sphere50):
     # Perturb the steady state so that the step equations are not already solved.
     ship = tj.ShipMotion.constant(3.3)
     system = tj.TowSystem(system.cable, system.terminal, ship, system.water, system.current)
-    ctx = _step_context(system, scheme, ss.state, jnp.asarray(0.1), jnp.zeros(0))
+    ctx = _step_context(system, scheme, ss.state, jnp.asarray(0.1),
+                        tj.Schedule.constant(jnp.zeros(0)))
     sc = ss.scales
     z_sc, _ = system.terminal.scales(sc.tension_ref, sc.speed_ref)
 
