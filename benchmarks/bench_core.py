@@ -5,8 +5,10 @@ For N = 25, 50, 100, 200 segments, 10,000 steps of 0.1 s of the sphere tow of
 example itself (N = 100, 4,000 steps): compile time, wall time per step after
 compile, real-time factor, Newton iterations and factorisations per step, and
 peak resident memory. Also the paper preset (the 6-DOF vehicle at fixed
-deflections 7 / 0.4 deg), N = 50 and 100, 15,000 steps. Each case runs in its own
-process so that compile caches and peak memory do not leak between cases.
+deflections 7 / 0.4 deg), N = 50 and 100, 15,000 steps, and the same with the
+main wing swept sinusoidally (7 +- 1 deg, period 600 s) so that the vehicle
+moves. Each case runs in its own process so that compile caches and peak memory
+do not leak between cases.
 
     python benchmarks/bench_core.py [--quick] [--json benchmarks/results/core.json]
 
@@ -34,9 +36,14 @@ def run_case(n_segments: int, n_steps: int, scheme: str, body: str = "sphere") -
 
     import towjax as tj
 
-    if body == "paper":
+    if body.startswith("paper"):
         system = tj.presets.paper(n_segments)
         inputs = tj.presets.paper_deflections()
+        if body == "paper_sine":  # main wing 7 +- 1 deg, period 600 s: a moving vehicle
+            t = jnp.linspace(0.0, n_steps * 0.1, 301)
+            main = inputs[0] + jnp.deg2rad(1.0) * jnp.sin(2 * jnp.pi * t / 600.0)
+            inputs = tj.Schedule(times=t, values=jnp.stack(
+                [main, jnp.full_like(t, inputs[1])], axis=1))
     else:
         ship = tj.ShipMotion(speed_times=jnp.array([10.0, 20.0]),
                              speeds=jnp.array([3.14, 2.0]))
@@ -52,14 +59,18 @@ def run_case(n_segments: int, n_steps: int, scheme: str, body: str = "sphere") -
     dt = 0.1
     kw = dict(dt=dt, t_end=n_steps * dt, output_interval=1.0, scheme=sch, inputs=inputs)
     r = tj.simulate(system, ss, **kw)
-    # A second run reuses the compiled program: the steady-state wall time.
-    t1 = time.perf_counter()
-    r2 = tj.simulate(system, ss, **kw)
-    rerun_s = time.perf_counter() - t1
-    run_s = min(r.run_s, r2.run_s)
+    # Reruns reuse the compiled program; this machine's timings vary by ~30 % from run
+    # to run (shared host), so the best of four is reported.
+    runs = [r.run_s]
+    for _ in range(3):
+        t1 = time.perf_counter()
+        runs.append(tj.simulate(system, ss, **kw).run_s)
+        rerun_s = time.perf_counter() - t1
+    run_s = min(runs)
     return dict(
         body=body, n_segments=n_segments, n_steps=n_steps, scheme=scheme,
         steady_s=steady_s, compile_s=r.compile_s, run_s=run_s, rerun_total_s=rerun_s,
+        run_s_all=runs,
         us_per_step=1e6 * run_s / n_steps, real_time_factor=n_steps * dt / run_s,
         newton_iterations_per_step=float(r.newton_iterations.mean()),
         factorizations=int(r.factorizations.sum()),
@@ -84,7 +95,8 @@ def main() -> None:
     cases = [(n, steps, "box", "sphere") for n in (25, 50, 100, 200)]
     cases += [(100, steps, "generalized_alpha", "sphere"), (100, 4000, "box", "sphere")]
     paper_steps = 1500 if args.quick else 15_000
-    cases += [(50, paper_steps, "box", "paper"), (100, paper_steps, "box", "paper")]
+    cases += [(50, paper_steps, "box", "paper"), (100, paper_steps, "box", "paper"),
+              (50, paper_steps, "box", "paper_sine")]
     rows = []
     for n, st, sch, body in cases:
         out = subprocess.run([sys.executable, __file__, "--case", str(n), str(st), sch, body],
@@ -92,16 +104,16 @@ def main() -> None:
                              env={**os.environ, "PYTHONPATH": str(ROOT)})
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
-        sys.stderr.write(f"  {body:6s} N={n:4d} steps={st:6d} {sch:18s} "
+        sys.stderr.write(f"  {body:10s} N={n:4d} steps={st:6d} {sch:18s} "
                          f"{r['us_per_step']:8.1f} us/step\n")
 
-    head = (f"{'body':>6} {'N':>5} {'steps':>6} {'scheme':>18} {'compile s':>9} {'run s':>7} "
+    head = (f"{'body':>10} {'N':>5} {'steps':>6} {'scheme':>18} {'compile s':>9} {'run s':>7} "
             f"{'us/step':>8} {'us/step/N':>9} {'RTF':>7} {'Newton it':>9} {'factors':>7} "
             f"{'peak MB':>8}")
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['body']:>6} {r['n_segments']:>5} {r['n_steps']:>6} {r['scheme']:>18} "
+        print(f"{r['body']:>10} {r['n_segments']:>5} {r['n_steps']:>6} {r['scheme']:>18} "
               f"{r['compile_s']:9.2f} "
               f"{r['run_s']:7.3f} {r['us_per_step']:8.1f} "
               f"{r['us_per_step'] / r['n_segments']:9.2f} {r['real_time_factor']:7.0f} "
