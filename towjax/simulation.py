@@ -84,10 +84,15 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
 
 
 @partial(jax.jit, static_argnames=("scheme", "n_out", "every", "progress"))
-def _run(system, state0, scales, dt, inputs, options, scheme, n_out, every, progress):
+def _run(system, state0, scales, dt, inputs, options, loop, scheme, n_out, every, progress):
     def one(carry, k):
-        old, fac, have_fac, status, fail = carry
-        new, st, fac = step(system, scheme, options, scales, old, dt, inputs, fac, have_fac)
+        old, fac, have_fac, status, fail, ctrl = carry
+        if loop is None:
+            step_inputs = inputs
+        else:  # closed loop: the deflections decided after the previous step
+            step_inputs = Schedule.constant(ctrl[1])
+        new, st, fac = step(system, scheme, options, scales, old, dt, step_inputs, fac,
+                            have_fac)
         bad = (status == OK) & (st["status"] != OK)
         fail = jax.tree_util.tree_map(
             lambda f, v: jnp.where(bad, v, f), fail,
@@ -99,8 +104,11 @@ def _run(system, state0, scales, dt, inputs, options, scheme, n_out, every, prog
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), old, new)
         new = dataclasses.replace(new, time=state0.time + (k + 1) * dt)  # no round-off drift
         have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
-        return (new, fac, have_fac, status, fail), (st["iterations"], st["residual"],
-                                                     st["factorizations"])
+        if loop is not None:  # paper's flow chart, steps 6-8: measure, errors, deflections
+            meas = system.terminal.measure(new.z, new.positions[0])
+            ctrl = loop.update(ctrl[0], new.time, dt, meas)
+        return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
+                                                           st["factorizations"], ctrl[1])
 
     def chunk(carry, k):
         carry, stats = lax.scan(one, carry, k * every + jnp.arange(every))
@@ -112,8 +120,13 @@ def _run(system, state0, scales, dt, inputs, options, scheme, n_out, every, prog
                  node=jnp.int32(0), tension=jnp.zeros(()))
     fac0 = jax.eval_shape(lambda: factor_of(system, scheme, scales, state0, dt, inputs))
     fac0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), fac0)
-    carry0 = (state0, fac0, jnp.bool_(False), jnp.int32(OK), fail0)
-    (final, _, _, status, fail), (states, stats) = lax.scan(chunk, carry0, jnp.arange(n_out))
+    if loop is None:
+        ctrl0 = (jnp.zeros(0), inputs.at(state0.time))
+    else:
+        ctrl0 = loop.init(inputs.at(state0.time),
+                          system.terminal.measure(state0.z, state0.positions[0]), state0.time)
+    carry0 = (state0, fac0, jnp.bool_(False), jnp.int32(OK), fail0, ctrl0)
+    (final, _, _, status, fail, _), (states, stats) = lax.scan(chunk, carry0, jnp.arange(n_out))
     return states, stats, status, fail
 
 
@@ -146,7 +159,7 @@ def _check_positive(name: str, value: float) -> float:
 def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float,
              output_interval: float | None = None, scheme: Scheme | None = None,
              options: NewtonOptions | None = None, inputs=None,
-             raise_on_failure: bool = True, progress: bool = False) -> Results:
+             raise_on_failure: bool = True, progress: bool = False, loop=None) -> Results:
     """Run the dynamic simulation from ``initial`` (usually :func:`steady_state`'s result).
 
     Args:
@@ -163,6 +176,10 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         raise_on_failure: raise :class:`ConvergenceError` / :class:`SlackCableError` on
             the first failed step (else return the results, flagged, state frozen).
         progress: print a progress bar to stderr.
+        loop: a closed control loop (see :mod:`towjax.closed_loop`): after every step it
+            measures the solved state (``terminal.measure``) and sets the deflections of
+            the next step (the paper's flow chart, steps 3-9); ``inputs`` then gives the
+            deflections before the first decision (the trim).
     """
     validate_system(system)
     validate_inputs(system.terminal, inputs)
@@ -181,7 +198,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     options = NewtonOptions() if options is None else options
     inputs = as_schedule(inputs)
     state0 = initial.state
-    args = (system, state0, initial.scales, jnp.asarray(dt), inputs, options)
+    args = (system, state0, initial.scales, jnp.asarray(dt), inputs, options, loop)
     kw = dict(scheme=scheme, n_out=n_out, every=every, progress=progress)
 
     t0 = _time.perf_counter()
@@ -198,7 +215,10 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     body0 = system.terminal.body_position(state0.z, state0.positions[0])
     times = with_initial(state0.time, states.time)
     z_all = with_initial(state0.z, states.z)
-    u_all = np.asarray(jax.vmap(inputs.at)(jnp.asarray(times)))
+    if loop is None:
+        u_all = np.asarray(jax.vmap(inputs.at)(jnp.asarray(times)))
+    else:  # the deflections decided at each output time (applied over the next step)
+        u_all = with_initial(inputs.at(state0.time), np.asarray(stats[3])[:, -1])
     describe = getattr(system.terminal, "describe", None)
     extra = ({k: np.asarray(v) for k, v in describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
              if describe is not None else {})

@@ -102,6 +102,10 @@ class PointBody:
         del z
         return r0
 
+    def measure(self, z: Array, r0: Array) -> Array:
+        """(depth m, pitch rad = 0): a point body has no attitude."""
+        return jnp.stack([r0[2], 0.0 * r0[2]])
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)

@@ -262,6 +262,10 @@ class Vehicle:
         tau, E = self._steady_loads(angles, ship_velocity, current, inputs, water)
         return -E.T @ tau[:3]
 
+    def measure(self, z: Array, r0: Array) -> Array:
+        """What the controller sees: (depth of the body origin m, pitch rad)."""
+        return jnp.stack([self.body_position(z, r0)[2], z[7]])
+
     def equilibrium_residual(self, angles: Array, ship_velocity: Array, current: Array,
                              inputs: Array, water: Water) -> Array:
         """Moment balance of steady towing (MODEL.md section 7 step 1), / (m g L).
