@@ -6,6 +6,8 @@
     towjax run CONFIG.toml --out DIR [--t-end S] [--no-progress] [--gen-alpha RHO]
     towjax vehicle CONFIG.toml [--json]
     towjax trim CONFIG.toml --depth D [--pitch-deg P] [--guess-deg MAIN TAIL] [--json]
+    towjax controller-surface [--table printed|monotone] [--mode exact|smooth]
+                              --csv FILE [--png FILE]
     towjax --version
 
 ``steady`` prints the steady tow (body depth, layback, top and bottom tension,
@@ -19,8 +21,11 @@ vehicle (mass, volume, CG, CB, inertia, 6x6 added-mass and rigid-body mass
 matrices, per fin area, aspect ratio and lift slope). ``trim`` solves for the
 main-wing and tail deflections that hold depth D (m) with pitch P (deg, default
 0) in steady towing; Newton starts from the configured deflections at t = 0
-(``--guess-deg`` overrides). Progress and information go to stderr, results to
-stdout; every command takes ``--json`` except ``run``, which writes files.
+(``--guess-deg`` overrides). ``controller-surface`` writes the fuzzy controller's
+output z (grades) on the 19 x 19 integer grid of scaled inputs (no gains) as CSV
+(header ``dE\\E,-9,...,9``, one row per dE = -9..9) and optionally a heat map.
+Progress and information go to stderr, results to stdout; every command takes
+``--json`` except ``run`` and ``controller-surface``, which write files.
 
 Exit status: 0 on success, 2 for an invalid configuration or command line, 1 when
 the computation fails (no convergence, slack cable, an output that cannot be
@@ -363,6 +368,29 @@ def cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_controller_surface(args: argparse.Namespace) -> int:
+    from towjax.controller import plot_surface, surface, surface_csv
+
+    if args.mode == "smooth" and not args.smoothing > 0:
+        raise ConfigError("--smoothing", args.smoothing, "a temperature > 0, grades")
+    z = surface(args.table, args.mode, args.smoothing)
+    path = Path(args.csv)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(surface_csv(z))
+    if args.png:
+        from towjax.plotting import save_figure
+
+        fig = plot_surface(z, title=f"Fuzzy control surface ({args.table} table, {args.mode})")
+        save_figure(fig, args.png, close=True)
+    _info(f"control surface z in [{z.min():.4f}, {z.max():.4f}] grades -> {path}")
+    return 0
+
+
+def controller_surface_main(argv: Sequence[str] | None = None) -> int:
+    """``towjax controller-surface`` with ``argv`` (options only); the exit status."""
+    return main(["controller-surface", *(sys.argv[1:] if argv is None else argv)])
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``towjax`` command."""
     parser = argparse.ArgumentParser(
@@ -416,6 +444,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (and nothing else) on stdout")
     p.set_defaults(func=cmd_trim)
+
+    p = sub.add_parser("controller-surface", help="the fuzzy controller's output on the grade grid",
+                       description="Write the paper-exact fuzzy controller's output z (grades) "
+                       "on the 19x19 integer grid of scaled inputs (no gains) as CSV: header "
+                       "row dE\\E,-9,...,9, one row per dE = -9..9.")
+    p.add_argument("--table", choices=("printed", "monotone"), default="printed",
+                   help="rule table: the paper's Table 2 as printed (default), or monotone")
+    p.add_argument("--mode", choices=("exact", "smooth"), default="exact",
+                   help="exact (the paper's controller, default) or smooth")
+    p.add_argument("--smoothing", type=float, default=0.05, metavar="TAU",
+                   help="temperature of the smooth mode, grades (default 0.05)")
+    p.add_argument("--csv", metavar="FILE", required=True, help="output CSV file")
+    p.add_argument("--png", metavar="FILE", help="also save a heat map of the surface")
+    p.set_defaults(func=cmd_controller_surface)
     return parser
 
 
