@@ -91,3 +91,37 @@ def paper(n_segments: int = 100, grid_ratio: float | None = None,
 def paper_deflections() -> jnp.ndarray:
     """(delta_main, delta_tail) of the paper's steady state, rad."""
     return jnp.deg2rad(jnp.array(PAPER_DEFLECTIONS))
+
+
+#: Controller gains of the paper scenario (the paper gives none). Chosen by a grid
+#: search over the paper run (N = 50, paper-exact controller, printed table,
+#: positional form) for the metrics of issue #4 (t >= 400 s): depth loop
+#: K_E = 6 grades/m, K_D = 5 grades/(m/s), K_U = 1 deg/grade; pitch loop
+#: K_E = 3 grades/deg, K_D = 3 grades/(deg/s), K_U = 0.2 deg/grade. Measured:
+#: depth RMS 0.19 m, max 0.38 m, |pitch| <= 0.44 deg, never at a limit. A small tail
+#: gain matters most: the paper vehicle is nearly neutral in pitch and the
+#: quantised (19-grade) output makes larger tail gains chatter.
+PAPER_GAINS = dict(depth=(6.0, 5.0, 1.0), pitch_per_deg=(3.0, 3.0, 0.2))
+
+
+def paper_controller(mode: str = "exact", table: str = "printed", **kw):
+    """Fuzzy controller parameters of the paper scenario (see :data:`PAPER_GAINS`)."""
+    import math
+
+    from towjax import controller
+
+    dKE, dKD, dKU = PAPER_GAINS["depth"]
+    pKE, pKD, pKU = PAPER_GAINS["pitch_per_deg"]
+    per_rad = 1.0 / math.radians(1.0)
+    return controller.fuzzy_params(
+        mode=mode, table=table, depth_gains=(dKE, dKD, math.radians(dKU)),
+        pitch_gains=(pKE * per_rad, pKD * per_rad, math.radians(pKU)), **kw)
+
+
+def paper_loop(params=None):
+    """The paper's closed loop: h_d = 253.6 + 10 sin(2 pi t / 600) from t = 300 s, theta_d = 0."""
+    from towjax.closed_loop import ControlLoop, SineDepthCommand
+
+    return ControlLoop(paper_controller() if params is None else params,
+                       SineDepthCommand(h0=PAPER_DEPTH, amplitude=10.0, period=600.0,
+                                        start=300.0), 300.0)

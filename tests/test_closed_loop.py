@@ -1,0 +1,42 @@
+"""The closed loop inside the scan (issue #4): a shortened scenario on a coarse grid."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import towjax as tj
+from towjax import presets
+from towjax.closed_loop import ControlLoop
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    system = presets.paper(30)
+    d = presets.paper_deflections()
+    return system, d, tj.steady_state(system, inputs=d)
+
+
+def test_depth_step_command_settles(coarse):
+    """A 5 m deeper command at t = 5 s: the paper-exact controller brings the vehicle
+    within 1 m of it by t = 80 s and keeps |pitch| < 2 deg, no limit reached."""
+    system, d, ss = coarse
+    h0 = float(system.terminal.measure(ss.state.z, ss.state.positions[0])[0])
+    cmd = tj.Schedule(times=jnp.array([0.0, 5.0, 5.1]),
+                      values=jnp.array([[h0, 0.0], [h0, 0.0], [h0 + 5.0, 0.0]]))
+    loop = ControlLoop(presets.paper_controller(), cmd, 0.0)
+    r = tj.simulate(system, ss, dt=0.1, t_end=120.0, output_interval=1.0, inputs=d, loop=loop)
+    late = r.t >= 80.0
+    assert np.max(np.abs(r.depth[late] - (h0 + 5.0))) < 1.0, r.depth[::10]
+    assert np.max(np.abs(r.extra["pitch_deg"])) < 2.0
+    assert np.max(np.abs(r.extra["delta_main_deg"])) < 24.9
+    # the deflection moved the right way first: deeper command -> negative main wing change
+    first = np.argmax(np.abs(r.extra["delta_main_deg"] - 7.0) > 1e-9)
+    assert r.extra["delta_main_deg"][first] < 7.0
+
+
+def test_controller_off_before_start_holds_trim(coarse):
+    system, d, ss = coarse
+    loop = presets.paper_loop()
+    r = tj.simulate(system, ss, dt=0.1, t_end=20.0, output_interval=1.0, inputs=d, loop=loop)
+    np.testing.assert_allclose(r.extra["delta_main_deg"], 7.0, atol=1e-12)
+    np.testing.assert_allclose(r.extra["delta_tail_deg"], 0.4, atol=1e-12)
