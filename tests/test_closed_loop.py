@@ -40,3 +40,27 @@ def test_controller_off_before_start_holds_trim(coarse):
     r = tj.simulate(system, ss, dt=0.1, t_end=20.0, output_interval=1.0, inputs=d, loop=loop)
     np.testing.assert_allclose(r.extra["delta_main_deg"], 7.0, atol=1e-12)
     np.testing.assert_allclose(r.extra["delta_tail_deg"], 0.4, atol=1e-12)
+
+
+def test_towjax_paper_command_writes_figures_and_metrics(tmp_path):
+    """`towjax paper` on a coarse grid and a short run: all files and metric keys."""
+    import json
+
+    from towjax.cli import main
+
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out), "--segments", "30", "--t-end", "450",
+                 "--no-progress"]) == 0
+    for name in ("fig5_depth.png", "fig6_pitch.png", "fig7_main_wing.png",
+                 "fig8_tail_wing.png", "paper_figures.png", "timeseries.csv", "summary.json"):
+        assert (out / name).stat().st_size > 100, name
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    for col in ("t_s", "depth_m", "depth_cmd_m", "pitch_deg", "delta_main_deg",
+                "delta_tail_deg", "top_tension_N"):
+        assert col in header
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("depth_rms_error_m", "depth_max_error_m", "pitch_max_abs_deg",
+                "delta_main_corr_with_cmd", "time_at_deflection_limit_frac",
+                "newton_max_iterations", "compile_s", "run_s"):
+        assert key in s
+    assert s["depth_rms_error_m"] < 1.0 and s["pitch_max_abs_deg"] < 2.0

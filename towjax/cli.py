@@ -386,6 +386,20 @@ def cmd_controller_surface(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_paper(args: argparse.Namespace) -> int:
+    """``towjax paper --out DIR``: the paper's scenario, Figs. 5-8 and its metrics."""
+    from towjax.paper import run_paper, write_outputs
+
+    _info(f"paper scenario: N = {args.segments}, t_end = {args.t_end:g} s, {args.mode} "
+          f"controller, {args.table} rule table")
+    res, cmd = run_paper(n_segments=args.segments, t_end=args.t_end, mode=args.mode,
+                         table=args.table, progress=not args.no_progress)
+    summary = write_outputs(res, cmd, Path(args.out))
+    rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v), "") for k, v in summary.items()]
+    print(_table(rows, title=f"Paper scenario metrics (t >= 400 s) -> {args.out}"))
+    return 0
+
+
 def controller_surface_main(argv: Sequence[str] | None = None) -> int:
     """``towjax controller-surface`` with ``argv`` (options only); the exit status."""
     return main(["controller-surface", *(sys.argv[1:] if argv is None else argv)])
@@ -458,6 +472,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE", required=True, help="output CSV file")
     p.add_argument("--png", metavar="FILE", help="also save a heat map of the surface")
     p.set_defaults(func=cmd_controller_surface)
+
+    p = sub.add_parser("paper", help="reproduce the paper's Figs. 5-8 (closed-loop run)",
+                       description="Steady tow at 7/0.4 deg, fuzzy control from t = 300 s "
+                       "along h_d = 253.6 + 10 sin(2 pi t/600): writes fig5..fig8, "
+                       "paper_figures.png, timeseries.csv and summary.json to DIR.")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--segments", type=int, default=100, help="cable segments (default 100)")
+    p.add_argument("--t-end", type=float, default=1500.0, help="duration, s (default 1500)")
+    p.add_argument("--mode", choices=("exact", "smooth"), default="exact")
+    p.add_argument("--table", choices=("printed", "monotone"), default="printed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_paper)
     return parser
 
 

@@ -140,6 +140,8 @@ def factor_of(system: TowSystem, scheme: Scheme, scales: Scales, old: State, dt:
 
 def _progress_print(k, n, t):
     k, n = int(k), int(n)
+    if k != n and (100 * k) // n == (100 * (k - 1)) // n:
+        return  # redraw once per percent
     width = 30
     filled = int(width * k / n)
     sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {100 * k / n:5.1f}% "
