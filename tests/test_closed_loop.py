@@ -64,3 +64,15 @@ def test_towjax_paper_command_writes_figures_and_metrics(tmp_path):
                 "newton_max_iterations", "compile_s", "run_s"):
         assert key in s
     assert s["depth_rms_error_m"] < 1.0 and s["pitch_max_abs_deg"] < 2.0
+
+
+def test_paper_scenario_meets_the_papers_claims():
+    """The default paper run (N = 100, 1500 s, exact controller, printed table)."""
+    from towjax.paper import paper_metrics, run_paper
+
+    res, cmd = run_paper()
+    m = paper_metrics(res, cmd)
+    assert m["depth_rms_error_m"] <= 0.5 and m["depth_max_error_m"] <= 1.5
+    assert m["pitch_max_abs_deg"] <= 1.0
+    assert m["time_at_deflection_limit_frac"] <= 0.05
+    assert m["delta_main_corr_with_cmd"] < -0.3  # deeper command -> less lift

@@ -390,10 +390,12 @@ def cmd_paper(args: argparse.Namespace) -> int:
     """``towjax paper --out DIR``: the paper's scenario, Figs. 5-8 and its metrics."""
     from towjax.paper import run_paper, write_outputs
 
-    _info(f"paper scenario: N = {args.segments}, t_end = {args.t_end:g} s, {args.mode} "
-          f"controller, {args.table} rule table")
+    what = ("PID controller" if args.controller == "pid" else
+            f"{args.mode} fuzzy controller, {args.table} rule table")
+    _info(f"paper scenario: N = {args.segments}, t_end = {args.t_end:g} s, {what}")
     res, cmd = run_paper(n_segments=args.segments, t_end=args.t_end, mode=args.mode,
-                         table=args.table, progress=not args.no_progress)
+                         table=args.table, controller=args.controller,
+                         progress=not args.no_progress)
     summary = write_outputs(res, cmd, Path(args.out))
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v), "") for k, v in summary.items()]
     print(_table(rows, title=f"Paper scenario metrics (t >= 400 s) -> {args.out}"))
@@ -482,6 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, default=1500.0, help="duration, s (default 1500)")
     p.add_argument("--mode", choices=("exact", "smooth"), default="exact")
     p.add_argument("--table", choices=("printed", "monotone"), default="printed")
+    p.add_argument("--controller", choices=("fuzzy", "pid"), default="fuzzy",
+                   help="the paper's fuzzy controller (default) or the PID baseline")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)
     return parser

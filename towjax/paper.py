@@ -22,12 +22,19 @@ METRICS_FROM_S = 400.0
 
 
 def run_paper(n_segments: int = 100, t_end: float = 1500.0, mode: str = "exact",
-              table: str = "printed", progress: bool = False) -> tuple[Results, np.ndarray]:
-    """Steady state and closed-loop run; returns (results, commanded depth at output times)."""
+              table: str = "printed", controller: str = "fuzzy", progress: bool = False
+              ) -> tuple[Results, np.ndarray]:
+    """Steady state and closed-loop run; returns (results, commanded depth at output times).
+
+    ``controller`` "fuzzy" (``mode`` exact|smooth, ``table`` printed|monotone) or "pid"
+    (the baseline of :func:`towjax.presets.paper_pid`).
+    """
     system = presets.paper(n_segments)
     d = presets.paper_deflections()
     ss = steady_state(system, inputs=d)
-    loop = presets.paper_loop(presets.paper_controller(mode=mode, table=table))
+    params = (presets.paper_pid() if controller == "pid"
+              else presets.paper_controller(mode=mode, table=table))
+    loop = presets.paper_loop(params)
     res = simulate(system, ss, dt=0.1, t_end=t_end, output_interval=1.0, inputs=d, loop=loop,
                    progress=progress)
     cmd = np.asarray(jax.vmap(loop.commands.at)(jnp.asarray(res.t)))[:, 0]

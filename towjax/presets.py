@@ -118,6 +118,22 @@ def paper_controller(mode: str = "exact", table: str = "printed", **kw):
         pitch_gains=(pKE * per_rad, pKD * per_rad, math.radians(pKU)), **kw)
 
 
+#: PID baseline gains (same grid-search procedure): depth kp 6 deg/m, ki 0.05 deg/(m s),
+#: kd 3 deg/(m/s); pitch kp 1.0 rad/rad, ki 0, kd 0.2 s.
+PAPER_PID_GAINS = dict(kp_deg=(6.0, 57.29577951308232), ki_deg=(0.05, 0.0),
+                       kd_deg=(3.0, 11.459155902616464))
+
+
+def paper_pid(**kw):
+    """PID baseline parameters of the paper scenario (see :data:`PAPER_PID_GAINS`)."""
+    import math
+
+    from towjax import controller
+
+    g = {k: tuple(math.radians(v) for v in vals) for k, vals in PAPER_PID_GAINS.items()}
+    return controller.pid_params(kp=g["kp_deg"], ki=g["ki_deg"], kd=g["kd_deg"], **kw)
+
+
 def paper_loop(params=None):
     """The paper's closed loop: h_d = 253.6 + 10 sin(2 pi t / 600) from t = 300 s, theta_d = 0."""
     from towjax.closed_loop import ControlLoop, SineDepthCommand
