@@ -182,11 +182,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     res = towjax.simulate(cfg.system, steady, dt=cfg.dt, t_end=cfg.t_end,
                           output_interval=cfg.output_interval, scheme=cfg.scheme,
                           options=cfg.newton, inputs=cfg.inputs, raise_on_failure=False,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, loop=cfg.loop)
     _info(f"compile {res.compile_s:.1f} s, run {res.run_s:.1f} s "
           f"({1e6 * res.run_s / max(n_steps, 1):.0f} us per step)")
 
-    res.to_csv(out / "timeseries.csv")
+    columns = res.timeseries()
+    metrics: dict[str, Any] = {}
+    if cfg.loop is not None:
+        from towjax import paper
+
+        cmd = paper.commanded_depth(cfg.loop, res.t)
+        names = list(columns)
+        i = names.index("depth_m") + 1
+        columns = {k: columns[k] for k in names[:i]} | {"depth_cmd_m": cmd} | {
+            k: columns[k] for k in names[i:]}
+        if res.status == OK:
+            from_s = paper.metrics_window_start(cfg.loop, float(res.t[-1]))
+            metrics = {"metrics_from_s": from_s,
+                       **paper.paper_metrics(res, cmd, limit_deg=paper.loop_limit_deg(cfg.loop),
+                                             from_s=from_s)}
+    _write_csv(out / "timeseries.csv", columns)
     res.save(out / "results.npz")
     summary = {
         **res.summary(),
@@ -198,6 +213,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         "config": str(args.config),
         "settings": cfg.settings(),
         "towjax_version": towjax.__version__,
+        **metrics,
     }
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     if cfg.output.plots:
@@ -223,6 +239,10 @@ def cmd_run(args: argparse.Namespace) -> int:
           if "max_abs_pitch_deg" in s else []),
         ("Newton iterations", f"{s['newton_mean_iterations']:.2f}",
          f"mean per step (max {s['newton_max_iterations']})"),
+        *([("depth RMS error", f"{metrics['depth_rms_error_m']:.4f}",
+            f"m (t >= {metrics['metrics_from_s']:g} s)"),
+           ("depth max error", f"{metrics['depth_max_error_m']:.4f}", "m")]
+          if metrics else []),
         ("compile / run", f"{res.compile_s:.1f} / {res.run_s:.1f}", "s"),
         ("status", "ok" if res.status == OK else f"FAILED ({res.status})", ""),
     ]
@@ -387,18 +407,45 @@ def cmd_controller_surface(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    """``towjax paper --out DIR``: the paper's scenario, Figs. 5-8 and its metrics."""
-    from towjax.paper import run_paper, write_outputs
+    """``towjax paper --out DIR [--config FILE]``: the paper's scenario, Figs. 5-8, metrics."""
+    from towjax import paper
 
-    what = ("PID controller" if args.controller == "pid" else
-            f"{args.mode} fuzzy controller, {args.table} rule table")
-    _info(f"paper scenario: N = {args.segments}, t_end = {args.t_end:g} s, {what}")
-    res, cmd = run_paper(n_segments=args.segments, t_end=args.t_end, mode=args.mode,
-                         table=args.table, controller=args.controller,
-                         progress=not args.no_progress)
-    summary = write_outputs(res, cmd, Path(args.out))
+    if args.config is not None:
+        for flag, value in (("--segments", args.segments), ("--mode", args.mode),
+                            ("--table", args.table), ("--controller", args.controller)):
+            if value is not None:
+                raise ConfigError(flag, value, "cannot be combined with --config (set it in "
+                                  "the configuration: cable.n_segments, [controller])")
+        cfg = load_config(args.config)
+        if args.t_end is not None:
+            cfg = dataclasses.replace(cfg, t_end=args.t_end)
+        if cfg.loop is None:
+            raise ConfigError("controller", None, f"{args.config} has no [controller] section "
+                              '(type "fuzzy" or "pid"): towjax paper needs a closed loop')
+        from_s = paper.metrics_window_start(cfg.loop, cfg.t_end)
+        _info(f"paper scenario from {args.config}: N = {cfg.system.cable.n_segments}, "
+              f"t_end = {cfg.t_end:g} s, {cfg.settings()['controller']['type']} controller")
+        res, cmd = paper.run_config(cfg, progress=not args.no_progress)
+        pitch_cmd = np.degrees(paper.commands_at(cfg.loop, res.t)[:, 1])
+        summary = paper.write_outputs(res, cmd, Path(args.out),
+                                      start_s=float(cfg.loop.start_time),
+                                      limit_deg=paper.loop_limit_deg(cfg.loop), from_s=from_s,
+                                      pitch_cmd_deg=pitch_cmd)
+    else:
+        segments = 100 if args.segments is None else args.segments
+        t_end = 1500.0 if args.t_end is None else args.t_end
+        mode = args.mode or "exact"
+        table = args.table or "printed"
+        controller = args.controller or "fuzzy"
+        from_s = 400.0
+        what = ("PID controller" if controller == "pid" else
+                f"{mode} fuzzy controller, {table} rule table")
+        _info(f"paper scenario: N = {segments}, t_end = {t_end:g} s, {what}")
+        res, cmd = paper.run_paper(n_segments=segments, t_end=t_end, mode=mode, table=table,
+                             controller=controller, progress=not args.no_progress)
+        summary = paper.write_outputs(res, cmd, Path(args.out))
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v), "") for k, v in summary.items()]
-    print(_table(rows, title=f"Paper scenario metrics (t >= 400 s) -> {args.out}"))
+    print(_table(rows, title=f"Paper scenario metrics (t >= {from_s:g} s) -> {args.out}"))
     return 0
 
 
@@ -480,11 +527,15 @@ def build_parser() -> argparse.ArgumentParser:
                        "along h_d = 253.6 + 10 sin(2 pi t/600): writes fig5..fig8, "
                        "paper_figures.png, timeseries.csv and summary.json to DIR.")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    p.add_argument("--segments", type=int, default=100, help="cable segments (default 100)")
-    p.add_argument("--t-end", type=float, default=1500.0, help="duration, s (default 1500)")
-    p.add_argument("--mode", choices=("exact", "smooth"), default="exact")
-    p.add_argument("--table", choices=("printed", "monotone"), default="printed")
-    p.add_argument("--controller", choices=("fuzzy", "pid"), default="fuzzy",
+    p.add_argument("--config", metavar="FILE",
+                   help="build the scenario (system, time stepping, [controller], [command]) "
+                   "from this configuration instead of the presets, e.g. examples/paper.toml")
+    p.add_argument("--segments", type=int, help="cable segments (default 100; not with --config)")
+    p.add_argument("--t-end", type=float,
+                   help="duration, s (default 1500, or simulation.t_end of --config)")
+    p.add_argument("--mode", choices=("exact", "smooth"), help="default exact")
+    p.add_argument("--table", choices=("printed", "monotone"), help="default printed")
+    p.add_argument("--controller", choices=("fuzzy", "pid"),
                    help="the paper's fuzzy controller (default) or the PID baseline")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)

@@ -43,6 +43,20 @@ Sections and keys::
                   newton_tol, max_newton_iterations
     [output]      directory (where ``towjax run`` writes when --out is not given),
                   plots (bool), snapshot_times = [t_s, ...] (cable-shape plot)
+    [controller]  (vehicle) type = "fuzzy" (default) | "pid" | "none"; start_s (s),
+                  delta_limit_deg (deg), rate_limit_deg_s (deg/s)
+                  fuzzy: mode = "exact" | "smooth", table = "printed" | "monotone",
+                         output_form = "positional" | "incremental",
+                         depth_gains = [K_E 1/m, K_D s/m, K_U deg/grade],
+                         pitch_gains = [K_E grades/deg, K_D grades/(deg/s), K_U deg/grade],
+                         (K_U in deg/s per grade for the incremental form),
+                         smoothing (grades, smooth mode)
+                  pid:   depth = [kp deg/m, ki deg/(m s), kd deg/(m/s)],
+                         pitch = [kp, ki, kd] (deg per deg: rad/rad, 1/s, s)
+    [command]     (vehicle, with a controller) type = "sine" (default) | "schedule"
+                  sine: h0 (m), amplitude_m (m), period_s (s), start_s (s), pitch_deg
+                  schedule: points = [[t_s, depth_m, pitch_deg], ...] (knots),
+                            interpolation = "linear" (default) | "cosine"
 
 Choices where the keys interact:
 
@@ -82,6 +96,17 @@ axes x forward, y starboard, z down, origin at the hull centre):
   interpolated as ``ship.interpolation`` says; not both. A key not given takes
   the preset's value (paper: 7.0 and 0.4 deg) or 0. Without ``[controls]`` a
   vehicle whose movable-fin count is not two has every movable fin at 0.
+- ``[controller]`` closes the loop (:class:`~towjax.closed_loop.ControlLoop`,
+  ``RunConfig.loop``): before ``start_s`` (default 300) the ``[controls]``
+  deflections are held, from then on the controller sets both movable fins
+  (the vehicle must have two). The defaults are the paper scenario's
+  (:data:`towjax.presets.PAPER_GAINS`, :data:`towjax.presets.PAPER_PID_GAINS`;
+  limits 25 deg and 10 deg/s); fuzzy gains must be > 0, PID gains >= 0.
+  ``type = "none"`` (or no ``[controller]`` section) is the open loop; it takes
+  no other key, and ``[command]`` is then an error (it would have no effect).
+  Without ``[command]`` the command is the paper's h_d = 253.6 + 10 sin(2 pi t /
+  600) m from t = 300 s, theta_d = 0. A schedule's knot times must be strictly
+  increasing; the command is held before the first and after the last knot.
 - For a vehicle the default ``cable.grid_ratio`` is
   :func:`towjax.presets.paper_grid_ratio` (n_segments) (segments refined toward
   the vehicle) instead of 1.
@@ -154,6 +179,8 @@ class RunConfig:
             order of ``Vehicle.control_names``): a (n,) array (constant) or a
             :class:`~towjax.schedules.Schedule`; None for a terminal without inputs.
             Pass it to :func:`towjax.steady_state` and :func:`towjax.simulate`.
+        loop: the :class:`~towjax.closed_loop.ControlLoop` of ``[controller]`` and
+            ``[command]`` (None: open loop). Pass it to :func:`towjax.simulate`.
 
     The time settings are checked on construction (also by ``dataclasses.replace``),
     with the TOML names (``simulation.dt``, ...).
@@ -168,6 +195,7 @@ class RunConfig:
     output: OutputSettings = dataclasses.field(default_factory=OutputSettings)
     source: str | None = None
     inputs: Any = None
+    loop: Any = None
 
     def __post_init__(self):
         _check_time_settings(self.dt, self.t_end, self.output_interval)
@@ -189,7 +217,24 @@ class RunConfig:
             "max_newton_iterations": int(self.newton.max_iterations),
             "n_segments": int(self.system.cable.n_segments),
             **({} if self.inputs is None else {"inputs_deg": _inputs_deg(self.inputs)}),
+            **({} if self.loop is None else {"controller": _loop_settings(self.loop)}),
         }
+
+
+def _loop_settings(loop: Any) -> dict[str, Any]:
+    """A closed loop's settings for a JSON summary (deg, s)."""
+    from towjax.controller import FuzzyParams
+
+    p = loop.params
+    out: dict[str, Any] = {"start_s": float(loop.start_time)}
+    if isinstance(p, FuzzyParams):
+        out.update(type="fuzzy", mode=p.mode, table=p.table, output_form=p.output_form)
+    else:
+        out.update(type="pid")
+    out.update(delta_limit_deg=float(np.degrees(np.max(np.asarray(p.delta_max)))),
+               rate_limit_deg_s=float(np.degrees(np.max(np.asarray(p.rate_limit)))),
+               command=type(loop.commands).__name__)
+    return out
 
 
 def _inputs_deg(inputs: Any) -> Any:
@@ -388,7 +433,14 @@ _CURRENT_KEYS = ("velocity",)
 _SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newton_tol",
                     "max_newton_iterations")
 _OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
-SECTIONS = ("cable", "water", "body", "ship", "current", "controls", "simulation", "output")
+_CONTROLLER_COMMON = ("type", "start_s", "delta_limit_deg", "rate_limit_deg_s")
+_FUZZY_KEYS = (*_CONTROLLER_COMMON, "mode", "table", "output_form", "depth_gains",
+               "pitch_gains", "smoothing")
+_PID_KEYS = (*_CONTROLLER_COMMON, "depth", "pitch")
+_SINE_KEYS = ("type", "h0", "amplitude_m", "period_s", "start_s", "pitch_deg")
+_SCHEDULE_KEYS = ("type", "points", "interpolation")
+SECTIONS = ("cable", "water", "body", "ship", "current", "controls", "controller", "command",
+            "simulation", "output")
 
 
 def _cable(sec: _Section, vehicle: bool = False) -> Cable:
@@ -656,6 +708,119 @@ def _ship(sec: _Section) -> ShipMotion:
                       start_position=jnp.asarray(start_position, dtype=float), shape=shape)
 
 
+def _kind(name: str, table: Any, choices: tuple[str, ...]) -> str:
+    """``<name>.type`` (the first of ``choices`` when not given)."""
+    if isinstance(table, Mapping) and "type" in table:
+        return _Section(name, {"type": table["type"]}, ("type",)).string("type", choices=choices)
+    return choices[0]
+
+
+def _gains(sec: _Section, key: str, default: tuple[float, ...], strict: bool,
+           what: str) -> tuple[float, ...]:
+    """Three gains (> 0 if ``strict``, else >= 0)."""
+    g = sec.vector(key, list(default), length=3)
+    for i, v in enumerate(g):
+        if (v <= 0.0) if strict else (v < 0.0):
+            raise ConfigError(f"{sec.field(key)}[{i}]", v,
+                              f"must be a finite gain {'>' if strict else '>='} 0 ({what})")
+    return tuple(g)
+
+
+def _command(table: Any) -> Any:
+    """The commands (depth m, pitch rad) of ``[command]``."""
+    from towjax.closed_loop import SineDepthCommand
+
+    kind = _kind("command", table, ("sine", "schedule"))
+    if kind == "sine":
+        sec = _Section("command", table, _SINE_KEYS)
+        d = SineDepthCommand()
+        return SineDepthCommand(
+            h0=sec.number("h0", d.h0), amplitude=sec.number("amplitude_m", d.amplitude),
+            period=sec.number("period_s", d.period, minimum=0.0, strict=True),
+            start=sec.number("start_s", d.start),
+            pitch=math.radians(sec.number("pitch_deg", math.degrees(d.pitch))))
+    sec = _Section("command", table, _SCHEDULE_KEYS)
+    shape = sec.string("interpolation", "linear", choices=("linear", "cosine"))
+    f = sec.field("points")
+    if not sec.has("points"):
+        raise ConfigError(f, None, 'required when command.type = "schedule" '
+                          "([[t_s, depth_m, pitch_deg], ...])")
+    rows = sec.table["points"]
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(f, rows, "expected a non-empty array of [t_s, depth_m, pitch_deg] "
+                          "rows")
+    times, values = [], []
+    for i, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != 3:
+            raise ConfigError(f"{f}[{i}]", row, "expected a row [t_s, depth_m, pitch_deg]")
+        times.append(_number(f"{f}[{i}][0]", row[0]))
+        values.append([_number(f"{f}[{i}][1]", row[1]),
+                       math.radians(_number(f"{f}[{i}][2]", row[2]))])
+    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise ConfigError(f, rows, "knot times (first entries) must be strictly increasing")
+    return Schedule(times=jnp.asarray(times, dtype=float),
+                    values=jnp.asarray(values, dtype=float), shape=shape)
+
+
+def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
+    """The :class:`~towjax.closed_loop.ControlLoop` of ``[controller]``/``[command]``, or None."""
+    from towjax import controller as ctl
+    from towjax.closed_loop import ControlLoop
+
+    has_ctl, has_cmd = "controller" in data, "command" in data
+    if not has_ctl and not has_cmd:
+        return None
+    table = data.get("controller", {})
+    kind = _kind("controller", table, ("fuzzy", "pid", "none"))
+    if kind == "none":
+        _Section("controller", table, ("type",))
+    name = "controller" if has_ctl else "command"
+    if not isinstance(terminal, Vehicle):
+        raise ConfigError(name, data[name], 'only a vehicle has a controller '
+                          '(body.type = "vehicle")')
+    if kind == "none" and not has_cmd:
+        return None
+    if kind == "none" or not has_ctl:
+        raise ConfigError("command", data["command"] if has_cmd else None,
+                          'has no effect without a [controller] (type "fuzzy" or "pid")')
+    if len(terminal.control_names) != 2:
+        raise ConfigError("controller.type", kind,
+                          "the controller sets two movable fins (main wing and tail), but "
+                          f"the vehicle has {len(terminal.control_names)}")
+    sec = _Section("controller", table, _FUZZY_KEYS if kind == "fuzzy" else _PID_KEYS)
+    start = sec.number("start_s", 300.0)
+    limit = math.radians(sec.number("delta_limit_deg", 25.0, minimum=0.0, strict=True,
+                                    maximum=90.0))
+    rate = math.radians(sec.number("rate_limit_deg_s", 10.0, minimum=0.0, strict=True))
+    limits = dict(delta_min=-limit, delta_max=limit, rate_limit=rate)
+    if kind == "fuzzy":
+        mode = sec.string("mode", "exact", choices=ctl.MODES)
+        rule_table = sec.string("table", "printed", choices=ctl.TABLES)
+        form = sec.string("output_form", "positional", choices=ctl.OUTPUT_FORMS)
+        dKE, dKD, dKU = _gains(sec, "depth_gains", presets.PAPER_GAINS["depth"], True,
+                               "K_E 1/m, K_D s/m, K_U deg/grade")
+        pKE, pKD, pKU = _gains(sec, "pitch_gains", presets.PAPER_GAINS["pitch_per_deg"], True,
+                               "K_E grades/deg, K_D grades/(deg/s), K_U deg/grade")
+        smoothing = sec.number("smoothing", ctl.DEFAULT_SMOOTHING, minimum=0.0, strict=True)
+        per_rad = 1.0 / math.radians(1.0)
+        params = ctl.fuzzy_params(
+            mode=mode, table=rule_table, output_form=form,
+            depth_gains=(dKE, dKD, math.radians(dKU)),
+            pitch_gains=(pKE * per_rad, pKD * per_rad, math.radians(pKU)),
+            smoothing=smoothing, **limits)
+    else:
+        g = presets.PAPER_PID_GAINS
+        default_depth = tuple(g[k][0] for k in ("kp_deg", "ki_deg", "kd_deg"))
+        default_pitch = tuple(math.radians(g[k][1]) for k in ("kp_deg", "ki_deg", "kd_deg"))
+        depth = _gains(sec, "depth", default_depth, False, "kp deg/m, ki deg/(m s), kd deg/(m/s)")
+        pitch = _gains(sec, "pitch", default_pitch, False, "kp, ki, kd in deg per deg")
+        params = ctl.pid_params(
+            kp=(math.radians(depth[0]), pitch[0]), ki=(math.radians(depth[1]), pitch[1]),
+            kd=(math.radians(depth[2]), pitch[2]), **limits)
+    commands = _command(data.get("command", {}))
+    return ControlLoop(params, commands, start)
+
+
 def _current(sec: _Section) -> UniformCurrent:
     return UniformCurrent(jnp.asarray(sec.vector("velocity", [0.0, 0.0, 0.0], length=3),
                                       dtype=float))
@@ -705,6 +870,7 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     preset = (_Section("body", body_table, _VEHICLE_KEYS).string("preset", "paper")
               if is_vehicle else None)
     inputs = _controls(section("controls", _CONTROLS_KEYS), body, preset, ship.shape)
+    loop = _loop(data, body)
 
     sim = section("simulation", _SIMULATION_KEYS)
     dt = sim.number("dt", _default(RunConfig, "dt"), minimum=0.0, strict=True)
@@ -719,7 +885,8 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     output = _output(section("output", _OUTPUT_KEYS))
     return RunConfig(system=system, dt=dt, t_end=t_end, output_interval=interval,
                      scheme=scheme, newton=newton, output=output,
-                     source=None if source is None else str(source), inputs=inputs)
+                     source=None if source is None else str(source), inputs=inputs,
+                     loop=loop)
 
 
 def _tomllib():

@@ -4,6 +4,10 @@
 preset vehicle at 3.14 m/s, steady state at delta_m = 7 deg, delta_t = 0.4 deg,
 controller on from t = 300 s with h_d = 253.6 + 10 sin(2 pi t / 600), theta_d = 0,
 to t = 1500 s. Metrics are computed for t >= 400 s (after the initial stage).
+
+``towjax paper --config FILE`` calls :func:`run_config` instead: everything (system,
+time stepping, controller, command) from a configuration with a ``[controller]``
+section; ``examples/paper.toml`` is the same scenario as the default.
 """
 
 import json
@@ -41,9 +45,55 @@ def run_paper(n_segments: int = 100, t_end: float = 1500.0, mode: str = "exact",
     return res, cmd
 
 
-def paper_metrics(res: Results, cmd: np.ndarray, limit_deg: float = 25.0) -> dict:
-    """The paper's findings made measurable (t >= 400 s)."""
-    m = res.t >= METRICS_FROM_S
+def run_config(cfg, progress: bool = False) -> tuple[Results, np.ndarray]:
+    """:func:`run_paper` for a :class:`~towjax.config.RunConfig` with a loop (``cfg.loop``).
+
+    Steady state at ``cfg.inputs``, then the closed-loop run with the configured time
+    stepping; returns (results, commanded depth at the output times).
+    """
+    from towjax.errors import ConfigError
+
+    if cfg.loop is None:
+        raise ConfigError("controller", None, "the configuration has no [controller] "
+                          '(type "fuzzy" or "pid"): nothing to close the loop')
+    ss = steady_state(cfg.system, scheme=cfg.scheme, inputs=cfg.inputs)
+    res = simulate(cfg.system, ss, dt=cfg.dt, t_end=cfg.t_end,
+                   output_interval=cfg.output_interval, scheme=cfg.scheme, options=cfg.newton,
+                   inputs=cfg.inputs, loop=cfg.loop, progress=progress)
+    return res, commanded_depth(cfg.loop, res.t)
+
+
+def commands_at(loop, t: np.ndarray) -> np.ndarray:
+    """The loop's commands at the times ``t`` (s): (n, 2) array of (depth m, pitch rad)."""
+    return np.asarray(jax.vmap(loop.commands.at)(jnp.asarray(t, dtype=float)))
+
+
+def commanded_depth(loop, t: np.ndarray) -> np.ndarray:
+    """The loop's commanded depth (m) at the times ``t`` (s)."""
+    return commands_at(loop, t)[:, 0]
+
+
+def loop_limit_deg(loop) -> float:
+    """The loop's deflection limit, deg (the largest |limit| of the two fins)."""
+    p = loop.params
+    return float(np.degrees(np.max(np.abs(np.concatenate(
+        [np.asarray(p.delta_min), np.asarray(p.delta_max)])))))
+
+
+def metrics_window_start(loop, t_end: float) -> float:
+    """Start of the metrics window: 100 s after switch-on (400 s in the paper), or the
+    switch-on time itself when the run ends before that."""
+    start = float(loop.start_time) + (METRICS_FROM_S - 300.0)
+    return start if start <= t_end else float(loop.start_time)
+
+
+def paper_metrics(res: Results, cmd: np.ndarray, limit_deg: float = 25.0,
+                  from_s: float = METRICS_FROM_S) -> dict:
+    """The paper's findings made measurable (t >= ``from_s``, 400 s by default)."""
+    m = res.t >= from_s
+    if not np.any(m):
+        raise ValueError(f"no output time at or after {from_s:g} s (run ends at "
+                         f"{float(res.t[-1]):g} s)")
     err = res.depth[m] - cmd[m]
     dm, dt = res.extra["delta_main_deg"][m], res.extra["delta_tail_deg"][m]
     at_limit = (np.abs(dm) >= limit_deg - 1e-6) | (np.abs(dt) >= limit_deg - 1e-6)
@@ -58,8 +108,15 @@ def paper_metrics(res: Results, cmd: np.ndarray, limit_deg: float = 25.0) -> dic
     }
 
 
-def write_outputs(res: Results, cmd: np.ndarray, out: Path) -> dict:
-    """Figures 5-8, the combined figure, timeseries.csv and summary.json in ``out``."""
+def write_outputs(res: Results, cmd: np.ndarray, out: Path, *, start_s: float = 300.0,
+                  limit_deg: float = 25.0, from_s: float = METRICS_FROM_S,
+                  pitch_cmd_deg: np.ndarray | None = None) -> dict:
+    """Figures 5-8, the combined figure, timeseries.csv and summary.json in ``out``.
+
+    ``start_s``: the controller's switch-on (marked in the figures); ``limit_deg``,
+    ``from_s``: as for :func:`paper_metrics`; ``pitch_cmd_deg``: commanded pitch at
+    the output times (None: 0).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -67,11 +124,12 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path) -> dict:
 
     out.mkdir(parents=True, exist_ok=True)
     t = res.t
+    pitch_cmd = np.zeros_like(t) if pitch_cmd_deg is None else pitch_cmd_deg
     panels = [
         ("fig5_depth.png", "Fig. 5  Depth trajectory control", "depth h (m)",
          [(res.depth, "simulated"), (cmd, "commanded")], True),
         ("fig6_pitch.png", "Fig. 6  Pitching angle", "pitch θ (deg)",
-         [(res.extra["pitch_deg"], "simulated"), (np.zeros_like(t), "commanded")], False),
+         [(res.extra["pitch_deg"], "simulated"), (pitch_cmd, "commanded")], False),
         ("fig7_main_wing.png", "Fig. 7  Deflection of the horizontal main wing",
          "δm (deg)", [(res.extra["delta_main_deg"], "δm")], False),
         ("fig8_tail_wing.png", "Fig. 8  Deflection of the horizontal tail wing",
@@ -83,7 +141,7 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path) -> dict:
         for a in (ax, ax_all):
             for k, (y, label) in enumerate(lines):
                 a.plot(t, y, lw=1.4 if k == 0 else 1.0, ls="-" if k == 0 else "--", label=label)
-            a.axvline(300.0, color="0.6", lw=0.8, ls=":")
+            a.axvline(start_s, color="0.6", lw=0.8, ls=":")
             a.set_ylabel(ylabel)
             a.set_title(title, fontsize=10)
             a.grid(alpha=0.3)
@@ -95,7 +153,7 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path) -> dict:
         fig.tight_layout()
         fig.savefig(out / name, dpi=120)
         plt.close(fig)
-    axes[-1].set_xlabel("time t (s)  (controller on from t = 300 s)")
+    axes[-1].set_xlabel(f"time t (s)  (controller on from t = {start_s:g} s)")
     fig_all.tight_layout()
     fig_all.savefig(out / "paper_figures.png", dpi=110)
     plt.close(fig_all)
@@ -107,6 +165,6 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path) -> dict:
             "bottom_tension_N": res.bottom_tension, "layback_m": res.layback}
     np.savetxt(out / "timeseries.csv", np.column_stack(list(cols.values())), delimiter=",",
                header=",".join(cols), comments="", fmt="%.10g")
-    summary = paper_metrics(res, cmd)
+    summary = paper_metrics(res, cmd, limit_deg=limit_deg, from_s=from_s)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
