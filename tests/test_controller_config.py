@@ -221,3 +221,12 @@ def test_paper_config_flags_conflict(tmp_path):
     rc, _, err = _main("paper", "--config", str(EXAMPLE), "--out", str(tmp_path),
                        "--mode", "smooth")
     assert rc == 2 and "--mode" in err
+
+
+def test_metrics_window():
+    from towjax.paper import metrics_window_start
+
+    loop = presets.paper_loop()
+    assert metrics_window_start(loop, 1500.0) == 400.0
+    assert metrics_window_start(loop, 350.0) == 300.0
+    assert metrics_window_start(loop, 20.0) is None

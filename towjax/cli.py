@@ -196,8 +196,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         i = names.index("depth_m") + 1
         columns = {k: columns[k] for k in names[:i]} | {"depth_cmd_m": cmd} | {
             k: columns[k] for k in names[i:]}
-        if res.status == OK:
-            from_s = paper.metrics_window_start(cfg.loop, float(res.t[-1]))
+        from_s = paper.metrics_window_start(cfg.loop, float(res.t[-1]))
+        if from_s is None:
+            _info(f"the run ends before the controller's switch-on at "
+                  f"{float(cfg.loop.start_time):g} s: no control metrics")
+        elif res.status == OK:
             metrics = {"metrics_from_s": from_s,
                        **paper.paper_metrics(res, cmd, limit_deg=paper.loop_limit_deg(cfg.loop),
                                              from_s=from_s)}
@@ -423,6 +426,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
             raise ConfigError("controller", None, f"{args.config} has no [controller] section "
                               '(type "fuzzy" or "pid"): towjax paper needs a closed loop')
         from_s = paper.metrics_window_start(cfg.loop, cfg.t_end)
+        if from_s is None:
+            raise ConfigError("simulation.t_end", cfg.t_end, "must reach the controller's "
+                              f"switch-on at controller.start_s = {cfg.loop.start_time:g} s")
         _info(f"paper scenario from {args.config}: N = {cfg.system.cable.n_segments}, "
               f"t_end = {cfg.t_end:g} s, {cfg.settings()['controller']['type']} controller")
         res, cmd = paper.run_config(cfg, progress=not args.no_progress)

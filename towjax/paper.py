@@ -80,11 +80,15 @@ def loop_limit_deg(loop) -> float:
         [np.asarray(p.delta_min), np.asarray(p.delta_max)])))))
 
 
-def metrics_window_start(loop, t_end: float) -> float:
+def metrics_window_start(loop, t_end: float) -> float | None:
     """Start of the metrics window: 100 s after switch-on (400 s in the paper), or the
-    switch-on time itself when the run ends before that."""
-    start = float(loop.start_time) + (METRICS_FROM_S - 300.0)
-    return start if start <= t_end else float(loop.start_time)
+    switch-on time itself when the run ends before that; None when the run ends before
+    the controller is switched on (no metrics)."""
+    on = float(loop.start_time)
+    start = on + (METRICS_FROM_S - 300.0)
+    if start <= t_end:
+        return start
+    return on if on <= t_end else None
 
 
 def paper_metrics(res: Results, cmd: np.ndarray, limit_deg: float = 25.0,
