@@ -82,7 +82,7 @@ def test_example_is_the_paper_system():
     assert _same_tree(cfg.system.terminal, presets.paper_vehicle())
     np.testing.assert_allclose(cfg.system.ship.velocity(0.0), [3.14, 0.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(cfg.inputs, presets.paper_deflections(), rtol=1e-15)
-    assert (cfg.dt, cfg.t_end, cfg.output_interval) == (0.1, 300.0, 1.0)
+    assert (cfg.dt, cfg.t_end, cfg.output_interval) == (0.1, 1500.0, 1.0)
     assert isinstance(cfg.scheme, towjax.BoxScheme)
     assert cfg.settings()["inputs_deg"] == pytest.approx([7.0, 0.4], rel=1e-14)
 
@@ -329,7 +329,7 @@ def test_cli_trim_example(steady_json):
 def small_config(tmp_path_factory) -> Path:
     text = EXAMPLE.read_text()
     text, n1 = re.subn(r"(?m)^n_segments = 100\b", "n_segments = 30", text)
-    text, n2 = re.subn(r"(?m)^t_end = 300\.0\b", "t_end = 20.0", text)
+    text, n2 = re.subn(r"(?m)^t_end = 1500\.0\b", "t_end = 20.0", text)
     assert n1 == n2 == 1
     path = tmp_path_factory.mktemp("vehicle") / "paper30.toml"
     path.write_text(text)
