@@ -128,3 +128,18 @@ def test_chord_newton_reaches_the_same_solution(real_step):
     chord = newton_solve(res, jac, xy, xz, NewtonOptions(tol=1e-13, max_iterations=30))
     assert bool(chord.converged) and int(chord.factorizations) <= int(full.factorizations)
     np.testing.assert_allclose(np.asarray(chord.y), np.asarray(full.y), atol=1e-11)
+
+
+@pytest.mark.parametrize("last", [6, 9])
+def test_transposed_solve_matches_dense(last):
+    """J^T y = c with J's factor (the adjoint solve of implicit differentiation)."""
+    rng = np.random.default_rng(7)
+    mat = random_system(rng, n_blocks=12, last=last)
+    rhs = rng.normal(size=(12, 6))
+    rhs_last = rng.normal(size=last)
+    y, y_last = linalg.solve_transposed(linalg.factor(mat), jnp.asarray(rhs),
+                                        jnp.asarray(rhs_last))
+    dense = np.asarray(mat.dense())
+    ref = np.linalg.solve(dense.T, np.concatenate([rhs.ravel(), rhs_last]))
+    got = np.concatenate([np.asarray(y).ravel(), np.asarray(y_last)])
+    assert np.max(np.abs(got - ref)) / np.max(np.abs(ref)) < 1e-10

@@ -138,3 +138,34 @@ def solve(fac: BlockFactor, rhs: Array, rhs_last: Array) -> tuple[Array, Array]:
 
     _, x = lax.scan(backward, x_last[:6], (g, fac.elim_upper), reverse=True)
     return x, x_last
+
+
+def solve_transposed(fac: BlockFactor, rhs: Array, rhs_last: Array) -> tuple[Array, Array]:
+    """Solve J^T y = c with the factor of J (for adjoints / implicit differentiation).
+
+    With J = Lambda Upsilon (block lower bidiagonal with the Schur-complemented diagonal
+    blocks and ``lower``; block upper bidiagonal with identity diagonal and the
+    eliminated uppers C_k), J^T = Upsilon^T Lambda^T: a forward sweep with C_k^T, then
+    a backward sweep with the transposed inverse pivots. Same layout as :func:`solve`.
+    """
+    def forward(w_prev, blocks):
+        c_prev, r = blocks
+        w = r - matvec(jnp.swapaxes(c_prev, -1, -2), w_prev)
+        return w, w
+
+    c_shift = jnp.concatenate([jnp.zeros_like(fac.elim_upper[:1]), fac.elim_upper[:-1]], 0)
+    w_end, w = lax.scan(forward, jnp.zeros_like(rhs[0]), (c_shift, rhs))
+    tail = matvec(jnp.swapaxes(fac.elim_upper[-1], -1, -2), w_end)
+    w_last = rhs_last - jnp.concatenate([tail, jnp.zeros(rhs_last.shape[0] - 6)])
+    y_last = matvec(jnp.swapaxes(fac.last_inv_diag, -1, -2), w_last)
+    # Row k of Lambda^T couples y_k to y_{k+1} through lower_{k+1}^T; the last block
+    # couples into block N-1 through last_lower^T. Scanning upward, the carry out of
+    # row k is lower_k^T y_k, used by row k-1.
+    def backward(coupling, blocks):
+        inv, wk, low = blocks
+        y = matvec(jnp.swapaxes(inv, -1, -2), wk - coupling)
+        return matvec(jnp.swapaxes(low, -1, -2), y), y
+
+    coupling_last = matvec(jnp.swapaxes(fac.last_lower, -1, -2), y_last)
+    _, y = lax.scan(backward, coupling_last, (fac.inv_diag, w, fac.lower), reverse=True)
+    return y, y_last
