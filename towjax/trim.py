@@ -16,8 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from towjax.errors import ConvergenceError
-from towjax.frames import euler_matrix
+from towjax.errors import ConfigError, ConvergenceError
 from towjax.steady import shoot, steady_state
 from towjax.system import TowSystem
 
@@ -85,17 +84,11 @@ def trim(system: TowSystem, depth: float, pitch: float = 0.0,
          guess: Array | None = None) -> tuple[Array, Array]:
     """Deflections (rad) of the movable fins (main wing, tail) that hold ``depth`` (m)
     with ``pitch`` (rad) in steady towing. Returns (deflections, outputs)."""
-    import dataclasses
-
     vehicle = system.terminal
     n = len(vehicle.control_names)
     if n != 2:
-        raise ValueError(f"trim needs exactly two movable fins, the vehicle has {n}")
+        raise ConfigError("body.fin", n, "trim needs exactly two movable fins (main wing, "
+                          "tail); this vehicle has a different number")
     guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
-    del dataclasses
     return solve_steady_targets(lambda d: (system, d), guess, jnp.array([depth, pitch]))
 
-
-def body_attitude(z: Array) -> Array:
-    """E of a vehicle state (convenience for reports)."""
-    return euler_matrix(z[6], z[7], z[8])
