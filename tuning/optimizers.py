@@ -1,0 +1,767 @@
+"""Pure-JAX first-order and quasi-Newton optimisers on PyTrees: Adam and L-BFGS.
+
+Both minimise a scalar objective ``fun(params) -> loss`` over an arbitrary PyTree of
+float arrays ``params`` (a dict, a registered dataclass such as
+:class:`towjax.controller.FuzzyParams`, a single array, ...). Internally the PyTree is
+flattened to one vector with :func:`jax.flatten_util.ravel_pytree`; every returned
+``params`` has the structure of ``x0`` again.
+
+The whole optimisation is one ``lax.while_loop`` inside a ``jax.jit`` that is cached on
+the identity of ``fun`` (and of ``progress``, and of a learning-rate schedule): calling
+the optimiser again with the *same function object* and inputs of the same shapes reuses
+the compiled loop; numeric options (tolerances, a constant learning rate, ``b1``, ...)
+are traced, so changing them does not recompile. The optimisers can also be called
+inside a user's ``jax.jit``. They are not differentiable (``lax.while_loop`` has no
+reverse-mode rule).
+
+Every optimiser returns an :class:`OptimizeResult` whose :class:`History` records the
+loss, the gradient norm and the iterate of every iteration, padded with NaN after the
+last one. ``History.reason`` is an integer code; :data:`REASONS` maps it to text.
+
+References:
+    D. P. Kingma and J. Ba, "Adam: A method for stochastic optimization", ICLR 2015.
+    J. Nocedal and S. J. Wright, *Numerical Optimization*, 2nd ed., Springer 2006,
+    ch. 3 (line searches, Alg. 3.5/3.6) and ch. 7 (L-BFGS, Alg. 7.4/7.5).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Callable
+from typing import Any, TextIO
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.flatten_util import ravel_pytree
+
+Array = jax.Array
+PyTree = Any
+Schedule = Callable[[Array], Array]
+Progress = Callable[[int, float, float], None]
+
+# ----------------------------------------------------------------------------- reasons
+
+MAXITER = 0
+GTOL = 1
+FTOL = 2
+XTOL = 3
+NONFINITE = 4
+LINESEARCH = 5
+STALLED = 6
+_RUNNING = -1  # internal: the loop has not stopped yet
+
+REASONS: dict[int, str] = {
+    MAXITER: "maxiter",
+    GTOL: "gtol",
+    FTOL: "ftol",
+    XTOL: "xtol",
+    NONFINITE: "non-finite",
+    LINESEARCH: "line search failed",
+    STALLED: "stalled",
+}
+"""Stop-reason code (``History.reason``) -> text.
+
+* ``maxiter``: the iteration budget (``maxiter`` or ``steps``) was used up.
+* ``gtol``: gradient norm ``<= gtol``.
+* ``ftol``: relative decrease of the loss in one iteration ``<= ftol``.
+* ``xtol``: step length ``<= xtol`` relative to the iterate.
+* ``non-finite``: the loss or gradient was NaN/inf at the start, after an Adam step or at
+  every trial point of a line search; the last finite iterate is returned.
+* ``line search failed``: no trial point gave a sufficient decrease.
+* ``stalled``: Levenberg-Marquardt rejected steps until the damping overflowed.
+"""
+
+_CONVERGED_CODES = (GTOL, FTOL, XTOL)
+
+
+# ----------------------------------------------------------------------------- results
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class History:
+    """Per-iteration record of an optimisation; row 0 is the starting point.
+
+    Attributes:
+        loss: (maxiter+1,) loss after each iteration (row 0: at ``x0``); NaN after
+            row ``n_iterations``.
+        grad_norm: (maxiter+1,) Euclidean norm of the gradient of the flattened
+            parameters, same layout as ``loss``.
+        params: the iterates, a PyTree like ``x0`` whose leaves have a leading axis of
+            length maxiter+1; entries after row ``n_iterations`` are NaN.
+        n_iterations: () int, number of completed iterations (accepted steps for Adam,
+            L-BFGS and Gauss-Newton; trial steps, accepted or rejected, for
+            Levenberg-Marquardt).
+        converged: () bool, True when a tolerance (gtol, ftol or xtol) stopped the run.
+        reason: () int, stop-reason code, see :data:`REASONS`.
+    """
+
+    loss: Array
+    grad_norm: Array
+    params: PyTree
+    n_iterations: Array
+    converged: Array
+    reason: Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class OptimizeResult:
+    """Outcome of an optimisation.
+
+    Attributes:
+        params: the final iterate, a PyTree like ``x0`` (always finite if ``x0`` was).
+        loss: () loss at ``params``.
+        grad_norm: () Euclidean norm of the gradient at ``params``.
+        history: :class:`History` of the run.
+        aux: auxiliary output of ``fun`` at ``params`` (``adam(..., has_aux=True)``),
+            else None.
+    """
+
+    params: PyTree
+    loss: Array
+    grad_norm: Array
+    history: History
+    aux: Any = None
+
+    @property
+    def success(self) -> bool:
+        """True when a tolerance criterion stopped the run (concrete results only)."""
+        return bool(self.history.converged)
+
+    @property
+    def message(self) -> str:
+        """Stop reason as text, ``REASONS[history.reason]`` (concrete results only)."""
+        return REASONS[int(self.history.reason)]
+
+
+# ----------------------------------------------------------------------------- progress
+
+
+class ProgressPrinter:
+    """Progress callback that keeps one live status line on a text stream.
+
+    Each call rewrites the line (carriage return, no newline), e.g.
+    ``iter   12  loss 1.234e-02  |g| 3.4e-05``; :meth:`finish`, which the optimisers
+    call once after their loop, writes the final state and a newline.
+
+    Args:
+        stream: text stream; None means ``sys.stderr`` (looked up at each call).
+        every: write only every ``every``-th iteration (the final line always).
+    """
+
+    def __init__(self, stream: TextIO | None = None, every: int = 1) -> None:
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.stream = stream
+        self.every = int(every)
+        self._width = 0
+
+    def _write(self, iteration: int, loss: float, grad_norm: float, end: str) -> None:
+        stream = sys.stderr if self.stream is None else self.stream
+        line = f"iter {iteration:4d}  loss {loss:.3e}  |g| {grad_norm:.1e}"
+        pad = " " * max(0, self._width - len(line))
+        self._width = 0 if end else len(line)
+        stream.write("\r" + line + pad + end)
+        stream.flush()
+
+    def __call__(self, iteration: int, loss: float, grad_norm: float) -> None:
+        if iteration % self.every == 0:
+            self._write(iteration, loss, grad_norm, "")
+
+    def finish(self, iteration: int, loss: float, grad_norm: float) -> None:
+        """Write the final line followed by a newline."""
+        self._write(iteration, loss, grad_norm, "\n")
+
+
+print_progress = ProgressPrinter()
+"""Ready-made :class:`ProgressPrinter` on stderr: pass ``progress=print_progress``."""
+
+
+def _report(progress: Progress | None, iteration: Array, loss: Array, gnorm: Array) -> None:
+    """Call ``progress(int, float, float)`` from inside traced code (no-op for None)."""
+    if progress is None:
+        return
+
+    def host(i, f, g):
+        progress(int(i), float(f), float(g))
+
+    jax.debug.callback(host, iteration, loss, gnorm)
+
+
+def _report_final(progress: Progress | None, iteration: Array, loss: Array,
+                  gnorm: Array) -> None:
+    """Call ``progress.finish(...)`` after the loop when the callback defines it."""
+    finish = getattr(progress, "finish", None)
+    if finish is None:
+        return
+
+    def host(i, f, g):
+        finish(int(i), float(f), float(g))
+
+    jax.debug.callback(host, iteration, loss, gnorm)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+class _Static:
+    """Hashable-by-identity wrapper, so any callable can be a static ``jax.jit`` argument.
+
+    The jit cache holds the wrapper, hence the callable, so its ``id`` cannot be reused
+    by another object while the cache entry lives.
+    """
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def __hash__(self) -> int:
+        return id(self.value)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Static) and other.value is self.value
+
+
+def _as_float_tree(tree: PyTree) -> PyTree:
+    """Leaves as JAX arrays; integer/bool leaves become the default float dtype."""
+
+    def leaf(a):
+        a = jnp.asarray(a)
+        if not jnp.issubdtype(a.dtype, jnp.inexact):
+            a = a.astype(jnp.result_type(float))
+        if jnp.issubdtype(a.dtype, jnp.complexfloating):
+            raise TypeError("complex parameters are not supported")
+        return a
+
+    return jax.tree_util.tree_map(leaf, tree)
+
+
+def _flatten(x0: PyTree) -> tuple[Array, Callable[[Array], PyTree]]:
+    """Flatten ``x0`` to a float vector (n,) and return it with its inverse."""
+    flat, unravel = ravel_pytree(_as_float_tree(x0))
+    return flat, unravel
+
+
+def _scalar_loss(value: Any) -> Array:
+    loss = jnp.asarray(value)
+    if loss.shape != ():
+        raise ValueError(f"the objective must return a scalar, got shape {loss.shape}")
+    return loss
+
+
+def _finite(*arrays: Array) -> Array:
+    """() bool, all entries of all arrays finite."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
+
+
+def _init_history(maxiter: int, x0: Array, f0: Array, g0norm: Array):
+    """NaN-filled history buffers with row 0 set: (loss, grad_norm, params) of shapes
+    (maxiter+1,), (maxiter+1,), (maxiter+1, n)."""
+    nan = jnp.nan
+    loss_h = jnp.full((maxiter + 1,), nan, f0.dtype).at[0].set(f0)
+    gn_h = jnp.full((maxiter + 1,), nan, f0.dtype).at[0].set(g0norm)
+    x_h = jnp.full((maxiter + 1, x0.size), nan, x0.dtype).at[0].set(x0)
+    return loss_h, gn_h, x_h
+
+
+def _record(hist, index: Array, ok: Array, f: Array, gnorm: Array, x: Array):
+    """Write row ``index`` of the history buffers when ``ok`` (else leave them)."""
+    loss_h, gn_h, x_h = hist
+    idx = jnp.where(ok, index, loss_h.shape[0])  # out of bounds -> dropped
+    return (loss_h.at[idx].set(f, mode="drop"), gn_h.at[idx].set(gnorm, mode="drop"),
+            x_h.at[idx].set(x, mode="drop"))
+
+
+def _make_history(hist, unravel, n_iterations: Array, reason: Array) -> History:
+    loss_h, gn_h, x_h = hist
+    reason = jnp.where(reason == _RUNNING, MAXITER, reason).astype(jnp.int32)
+    converged = jnp.isin(reason, jnp.asarray(_CONVERGED_CODES))
+    return History(loss=loss_h, grad_norm=gn_h, params=jax.vmap(unravel)(x_h),
+                   n_iterations=n_iterations.astype(jnp.int32), converged=converged,
+                   reason=reason)
+
+
+def _check_int(name: str, value: int, minimum: int) -> int:
+    if isinstance(value, bool) or int(value) != value or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_tol(name: str, value: float) -> None:
+    if isinstance(value, (int, float)) and not value >= 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+# ----------------------------------------------------------------------------- Adam
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class AdamState:
+    """Adam moments (Kingma & Ba 2015, Alg. 1).
+
+    Attributes:
+        count: () int32, number of updates applied so far (``t - 1`` in the paper).
+        mu: first-moment estimate, a PyTree like the parameters.
+        nu: second-moment estimate, a PyTree like the parameters.
+    """
+
+    count: Array
+    mu: PyTree
+    nu: PyTree
+
+
+def adam_init(params: PyTree) -> AdamState:
+    """Zero moments for ``params`` (any PyTree of float arrays)."""
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, params)
+    return AdamState(count=jnp.zeros((), jnp.int32), mu=zeros,
+                     nu=jax.tree_util.tree_map(jnp.zeros_like, params))
+
+
+def adam_update(grads: PyTree, state: AdamState, params: PyTree,
+                learning_rate: float | Schedule = 1e-2, b1: float = 0.9, b2: float = 0.999,
+                eps: float = 1e-8) -> tuple[PyTree, AdamState]:
+    """One Adam step with bias correction (Kingma & Ba 2015, Alg. 1); pure function.
+
+    With ``t = state.count + 1``::
+
+        m = b1 m + (1 - b1) g,      v = b2 v + (1 - b2) g**2
+        params -= lr * (m / (1 - b1**t)) / (sqrt(v / (1 - b2**t)) + eps)
+
+    This is the building block for driving Adam from a Python loop with a *new
+    objective every iteration*, e.g. robust tuning with fresh random samples (wave
+    seeds, parameter perturbations) per step, which :func:`adam` (one fixed ``fun``)
+    cannot express::
+
+        state = adam_init(params)
+
+        @jax.jit
+        def step(params, state, key):
+            loss, g = jax.value_and_grad(stochastic_loss)(params, key)
+            params, state = adam_update(g, state, params, learning_rate=1e-2)
+            return params, state, loss
+
+        for i in range(500):
+            key, sub = jax.random.split(key)
+            params, state, loss = step(params, state, sub)
+
+    Args:
+        grads: gradient of the loss, a PyTree like ``params``.
+        state: :class:`AdamState` from :func:`adam_init` or a previous update.
+        params: current parameters, a PyTree of float arrays.
+        learning_rate: step size (parameter units per unit normalised gradient), a float
+            or a schedule ``schedule(step) -> lr`` called with ``step = state.count``
+            (0 for the first update).
+        b1, b2: decay rates of the first and second moments, in [0, 1).
+        eps: added to ``sqrt(v_hat)`` in the denominator (gradient units).
+
+    Returns:
+        ``(new_params, new_state)``.
+    """
+    lr = learning_rate(state.count) if callable(learning_rate) else learning_rate
+    t = state.count + 1
+    mu = jax.tree_util.tree_map(lambda m, g: b1 * m + (1.0 - b1) * g, state.mu, grads)
+    nu = jax.tree_util.tree_map(lambda v, g: b2 * v + (1.0 - b2) * g * g, state.nu, grads)
+    c1 = 1.0 - jnp.asarray(b1, jnp.result_type(float)) ** t
+    c2 = 1.0 - jnp.asarray(b2, jnp.result_type(float)) ** t
+
+    def step(p, m, v):
+        upd = lr * (m / c1) / (jnp.sqrt(v / c2) + eps)
+        return (p - upd).astype(p.dtype)
+
+    new_params = jax.tree_util.tree_map(step, params, mu, nu)
+    return new_params, AdamState(count=t, mu=mu, nu=nu)
+
+
+def adam(fun: Callable[[PyTree], Any], x0: PyTree, *, steps: int,
+         learning_rate: float | Schedule = 1e-2, b1: float = 0.9, b2: float = 0.999,
+         eps: float = 1e-8, gtol: float = 0.0, has_aux: bool = False,
+         progress: Progress | None = None) -> OptimizeResult:
+    """Minimise ``fun`` with Adam (Kingma & Ba 2015), the whole loop in one ``while_loop``.
+
+    Each iteration applies :func:`adam_update` with the gradient at the current iterate,
+    then evaluates loss and gradient at the new one (``steps + 1`` evaluations in all).
+    A step that yields a non-finite loss, gradient or iterate is discarded and the run
+    stops with reason ``"non-finite"``, returning the last finite iterate.
+
+    Args:
+        fun: objective, ``fun(params) -> ()`` loss, or ``(loss, aux)`` with ``has_aux``;
+            must be traceable by JAX. Reuse the same function object to reuse the
+            compiled loop.
+        x0: initial parameters, any PyTree of float arrays.
+        steps: maximum number of Adam updates (>= 0); also the history length - 1.
+        learning_rate: float or schedule ``schedule(step) -> lr`` (step 0 first), see
+            :func:`adam_update`.
+        b1, b2, eps: Adam constants, see :func:`adam_update`.
+        gtol: stop (reason ``"gtol"``) when the gradient norm is ``<= gtol``; 0 runs all
+            steps unless the gradient vanishes exactly.
+        has_aux: ``fun`` returns ``(loss, aux)``; the aux at the final iterate is
+            returned as ``result.aux``.
+        progress: None or ``progress(iteration, loss, grad_norm)``, called on the host
+            after every iteration (through ``jax.debug.callback``), e.g.
+            :data:`print_progress`.
+
+    Returns:
+        :class:`OptimizeResult`; ``reason`` is ``"maxiter"`` when all steps ran.
+    """
+    steps = _check_int("steps", steps, 0)
+    _check_tol("gtol", gtol)
+    schedule = _Static(learning_rate) if callable(learning_rate) else None
+    lr_value = 0.0 if callable(learning_rate) else learning_rate
+    return _adam_jit(_Static(fun), _Static(progress), schedule, x0, lr_value, b1, b2, eps,
+                     gtol, steps=steps, has_aux=bool(has_aux))
+
+
+def _adam_impl(fun_s, progress_s, schedule_s, x0, lr_value, b1, b2, eps, gtol, *, steps,
+               has_aux):
+    fun, progress = fun_s.value, progress_s.value
+    lr = schedule_s.value if schedule_s is not None else lr_value
+    x, unravel = _flatten(x0)
+
+    def value_and_grad(xf):
+        def f(v):
+            out = fun(unravel(v))
+            if has_aux:
+                return _scalar_loss(out[0]), out[1]
+            return _scalar_loss(out), None
+
+        (loss, aux), grad = jax.value_and_grad(f, has_aux=True)(xf)
+        return loss, aux, grad
+
+    f0, aux0, g0 = value_and_grad(x)
+    gn0 = jnp.linalg.norm(g0)
+    ok0 = _finite(f0, g0)
+    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, _RUNNING))
+    hist0 = _init_history(steps, x, f0, gn0)
+    _report(progress, jnp.asarray(0), f0, gn0)
+
+    def cond(c):
+        return (c["reason"] == _RUNNING) & (c["it"] < steps)
+
+    def body(c):
+        x_new, st_new = adam_update(c["g"], c["state"], c["x"], lr, b1, b2, eps)
+        f_new, aux_new, g_new = value_and_grad(x_new)
+        gn_new = jnp.linalg.norm(g_new)
+        ok = _finite(f_new, g_new, x_new)
+        it = c["it"] + ok.astype(c["it"].dtype)
+
+        def pick(new, old):
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
+
+        reason = jnp.where(~ok, NONFINITE, jnp.where(gn_new <= gtol, GTOL, _RUNNING))
+        hist = _record(c["hist"], it, ok, f_new, gn_new, x_new)
+        out = dict(x=pick(x_new, c["x"]), state=pick(st_new, c["state"]),
+                   f=pick(f_new, c["f"]), aux=pick(aux_new, c["aux"]),
+                   g=pick(g_new, c["g"]), gn=pick(gn_new, c["gn"]), it=it, reason=reason,
+                   hist=hist)
+        _report(progress, it, out["f"], out["gn"])
+        return out
+
+    carry = dict(x=x, state=adam_init(x), f=f0, aux=aux0, g=g0, gn=gn0,
+                 it=jnp.zeros((), jnp.int32), reason=reason0, hist=hist0)
+    c = lax.while_loop(cond, body, carry)
+    _report_final(progress, c["it"], c["f"], c["gn"])
+    history = _make_history(c["hist"], unravel, c["it"], c["reason"])
+    return OptimizeResult(params=unravel(c["x"]), loss=c["f"], grad_norm=c["gn"],
+                          history=history, aux=c["aux"] if has_aux else None)
+
+
+_adam_jit = jax.jit(_adam_impl, static_argnums=(0, 1, 2), static_argnames=("steps", "has_aux"))
+
+
+# ----------------------------------------------------------------------------- line searches
+
+_C1 = 1e-4  # sufficient-decrease constant (Nocedal & Wright eq. 3.4)
+_C2 = 0.9  # curvature constant for quasi-Newton directions (N&W eq. 3.7)
+
+# line-search status: no acceptable point / sufficient decrease only / strong Wolfe
+_LS_FAIL, _LS_ARMIJO, _LS_WOLFE = 0, 1, 2
+
+
+def _cubic_min(a_lo, f_lo, d_lo, a_hi, f_hi, d_hi):
+    """Minimiser of the cubic through (a, f, f') at both ends (N&W eq. 3.59), safeguarded
+    to the middle 80 % of the interval; bisection when it is undefined."""
+    d1 = d_lo + d_hi - 3.0 * (f_lo - f_hi) / (a_lo - a_hi)
+    disc = d1 * d1 - d_lo * d_hi
+    d2 = jnp.sign(a_hi - a_lo) * jnp.sqrt(jnp.maximum(disc, 0.0))
+    a = a_hi - (a_hi - a_lo) * (d_hi + d2 - d1) / (d_hi - d_lo + 2.0 * d2)
+    width = jnp.abs(a_hi - a_lo)
+    left = jnp.minimum(a_lo, a_hi) + 0.1 * width
+    right = jnp.maximum(a_lo, a_hi) - 0.1 * width
+    ok = (jnp.isfinite(a) & (disc >= 0.0) & (a >= left) & (a <= right)
+          & jnp.isfinite(f_hi) & jnp.isfinite(d_hi))
+    return jnp.where(ok, a, 0.5 * (a_lo + a_hi))
+
+
+def _wolfe_search(vg, x, f0, g0, d, a0, max_evals):
+    """Strong-Wolfe line search, Nocedal & Wright Alg. 3.5 (bracketing) + 3.6 (zoom).
+
+    One ``lax.while_loop`` with at most ``max_evals`` evaluations of ``vg(x) -> (f, g)``.
+    A non-finite trial counts as "too far" (the interval shrinks towards the last good
+    step). When no strong-Wolfe point is found the best point with sufficient decrease is
+    returned (status ``_LS_ARMIJO``), if any.
+
+    Returns:
+        ``(status, alpha, f, g, any_finite)``: status code, step, loss and gradient at
+        ``x + alpha d`` (``f0``, ``g0`` when status is ``_LS_FAIL``), and whether any
+        trial was finite.
+    """
+    d0 = g0 @ d
+    zero = jnp.zeros_like(f0)
+
+    def cond(c):
+        return (c["phase"] < 2) & (c["i"] < max_evals)
+
+    def body(c):
+        bracketing = c["phase"] == 0
+        a = jnp.where(bracketing, c["a_cur"],
+                      _cubic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"], c["d_hi"]))
+        f_a, g_a = vg(x + a * d)
+        dp = g_a @ d
+        fin = _finite(f_a, g_a)
+        armijo = fin & (f_a <= f0 + _C1 * a * d0)
+        curv = fin & (jnp.abs(dp) <= -_C2 * d0)
+        wolfe = armijo & curv
+
+        # bracketing phase (Alg. 3.5)
+        b_hi = ~armijo | ((c["i"] > 0) & (f_a >= c["f_prev"]))  # zoom(a_prev, a)
+        b_flip = ~b_hi & ~curv & (dp >= 0.0)  # zoom(a, a_prev)
+        b_ext = ~b_hi & ~curv & ~b_flip  # still descending: extrapolate
+        # zoom phase (Alg. 3.6)
+        z_hi = ~armijo | (f_a >= c["f_lo"])
+        z_swap = ~z_hi & (dp * (c["hi"] - c["lo"]) >= 0.0)
+
+        def sel(b_val, z_val):
+            return jnp.where(bracketing, b_val, z_val)
+
+        keep = (c["lo"], c["f_lo"], c["d_lo"])
+        prev = (c["a_prev"], c["f_prev"], c["d_prev"])
+        trial = (a, f_a, dp)
+        old_hi = (c["hi"], c["f_hi"], c["d_hi"])
+        new_lo = [sel(jnp.where(b_hi, p, t), jnp.where(z_hi, k, t))
+                  for p, t, k in zip(prev, trial, keep, strict=True)]
+        new_hi = [sel(jnp.where(b_hi, t, p), jnp.where(z_hi, t, jnp.where(z_swap, k, h)))
+                  for p, t, k, h in zip(prev, trial, keep, old_hi, strict=True)]
+
+        done = wolfe | (~bracketing & (jnp.abs(new_hi[0] - new_lo[0])
+                                       <= 1e-14 * jnp.maximum(jnp.abs(new_hi[0]), 1e-300)))
+        phase = jnp.where(done, 2, jnp.where(bracketing & b_ext, 0, 1)).astype(jnp.int32)
+
+        better = armijo & (c["status"] < _LS_WOLFE) & (f_a < c["res_f"])
+        take = wolfe | better
+        status = jnp.where(wolfe, _LS_WOLFE, jnp.where(better, _LS_ARMIJO, c["status"]))
+        status = status.astype(jnp.int32)
+        return dict(
+            i=c["i"] + 1, phase=phase,
+            a_cur=jnp.where(bracketing & b_ext, 2.0 * a, c["a_cur"]),
+            a_prev=jnp.where(bracketing & b_ext, a, c["a_prev"]),
+            f_prev=jnp.where(bracketing & b_ext, f_a, c["f_prev"]),
+            d_prev=jnp.where(bracketing & b_ext, dp, c["d_prev"]),
+            lo=new_lo[0], f_lo=new_lo[1], d_lo=new_lo[2],
+            hi=new_hi[0], f_hi=new_hi[1], d_hi=new_hi[2],
+            res_a=jnp.where(take, a, c["res_a"]), res_f=jnp.where(take, f_a, c["res_f"]),
+            res_g=jnp.where(take, g_a, c["res_g"]), status=status,
+            any_finite=c["any_finite"] | fin,
+        )
+
+    carry = dict(i=jnp.zeros((), jnp.int32), phase=jnp.zeros((), jnp.int32),
+                 a_cur=jnp.asarray(a0, f0.dtype), a_prev=zero, f_prev=f0, d_prev=d0,
+                 lo=zero, f_lo=f0, d_lo=d0, hi=zero, f_hi=f0, d_hi=d0,
+                 res_a=zero, res_f=f0, res_g=g0, status=jnp.asarray(_LS_FAIL, jnp.int32),
+                 any_finite=jnp.asarray(False))
+    c = lax.while_loop(cond, body, carry)
+    return c["status"], c["res_a"], c["res_f"], c["res_g"], c["any_finite"]
+
+
+def _armijo_search(vg, x, f0, g0, d, a0, max_evals):
+    """Backtracking line search for sufficient decrease (N&W Alg. 3.1) with safeguarded
+    quadratic interpolation (new step in [0.1, 0.5] times the old one; halving after a
+    non-finite trial). Same return convention as :func:`_wolfe_search`."""
+    d0 = g0 @ d
+
+    def cond(c):
+        return (c["status"] == _LS_FAIL) & (c["i"] < max_evals)
+
+    def body(c):
+        a = c["a"]
+        f_a, g_a = vg(x + a * d)
+        fin = _finite(f_a, g_a)
+        ok = fin & (f_a <= f0 + _C1 * a * d0)
+        a_q = -d0 * a * a / (2.0 * (f_a - f0 - d0 * a))
+        a_next = jnp.where(fin & jnp.isfinite(a_q), jnp.clip(a_q, 0.1 * a, 0.5 * a), 0.5 * a)
+        return dict(i=c["i"] + 1, a=jnp.where(ok, a, a_next),
+                    res_f=jnp.where(ok, f_a, c["res_f"]), res_g=jnp.where(ok, g_a, c["res_g"]),
+                    status=jnp.where(ok, _LS_ARMIJO, _LS_FAIL).astype(jnp.int32),
+                    any_finite=c["any_finite"] | fin)
+
+    carry = dict(i=jnp.zeros((), jnp.int32), a=jnp.asarray(a0, f0.dtype), res_f=f0, res_g=g0,
+                 status=jnp.asarray(_LS_FAIL, jnp.int32), any_finite=jnp.asarray(False))
+    c = lax.while_loop(cond, body, carry)
+    alpha = jnp.where(c["status"] == _LS_FAIL, 0.0, c["a"])
+    return c["status"], alpha, c["res_f"], c["res_g"], c["any_finite"]
+
+
+# ----------------------------------------------------------------------------- L-BFGS
+
+
+def _two_loop(g, S, Y, rho, k, head, gamma):
+    """L-BFGS two-loop recursion (N&W Alg. 7.4): returns ``-H g``.
+
+    ``S``, ``Y``: (m, n) circular buffers of steps and gradient changes, ``rho``: (m,)
+    ``1 / (s.y)``, ``k``: number of valid pairs, ``head``: slot of the next pair,
+    ``gamma``: scale of the initial matrix ``H0 = gamma I``.
+    """
+    m = S.shape[0]
+    order = jnp.arange(m)
+    idxs = (head - 1 - order) % m  # newest first
+    valid = order < k
+
+    def first(q, inp):
+        idx, v = inp
+        a = jnp.where(v, rho[idx] * (S[idx] @ q), 0.0)
+        return q - a * Y[idx], a
+
+    q, alphas = lax.scan(first, g, (idxs, valid))
+
+    def second(r, inp):
+        idx, v, a = inp
+        b = jnp.where(v, rho[idx] * (Y[idx] @ r), 0.0)
+        return r + jnp.where(v, a - b, 0.0) * S[idx], None
+
+    r, _ = lax.scan(second, gamma * q, (idxs, valid, alphas), reverse=True)
+    return -r
+
+
+def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memory: int = 10,
+          gtol: float = 1e-8, ftol: float = 0.0, xtol: float = 0.0,
+          line_search: str = "wolfe", max_linesearch: int = 20,
+          progress: Progress | None = None) -> OptimizeResult:
+    """Minimise ``fun`` with L-BFGS (Nocedal & Wright 2006, Alg. 7.4/7.5).
+
+    The search direction comes from the two-loop recursion over the last ``memory``
+    pairs ``(s, y)`` with the initial matrix ``gamma I``, ``gamma = s.y / y.y`` of the
+    newest pair (first iteration: steepest descent scaled to a step of length <= 1).
+    The step length comes from a line search started at 1:
+
+    * ``"wolfe"``: strong Wolfe conditions (``c1 = 1e-4``, ``c2 = 0.9``), bracketing
+      and zoom with cubic interpolation (N&W Alg. 3.5/3.6); if no Wolfe point is found
+      within ``max_linesearch`` evaluations, the best point with sufficient decrease is
+      accepted. The loss history is then non-increasing.
+    * ``"armijo"``: backtracking for sufficient decrease only.
+
+    A pair with too little curvature (``s.y <= 1e-10 |s| |y|``, possible with
+    ``"armijo"`` or an inexact Wolfe point) is skipped. Non-finite trial points shrink
+    the step; if a line search finds no point with sufficient decrease, the run stops
+    at the current iterate with reason ``"line search failed"`` (``"non-finite"`` when
+    every trial was NaN/inf, or when the loss at ``x0`` is). Returned params are
+    always the last finite iterate.
+
+    Args:
+        fun: objective ``fun(params) -> ()`` loss, traceable by JAX. Reuse the same
+            function object to reuse the compiled loop.
+        x0: initial parameters, any PyTree of float arrays.
+        maxiter: maximum number of iterations (accepted steps), >= 0.
+        memory: number of stored correction pairs ``m``, >= 1.
+        gtol: stop when the Euclidean gradient norm is ``<= gtol`` (absolute, in loss
+            units per parameter unit).
+        ftol: if > 0, stop when ``f_k - f_{k+1} <= ftol * max(|f_k|, |f_{k+1}|, 1)``.
+        xtol: if > 0, stop when ``|x_{k+1} - x_k| <= xtol * (xtol + |x_{k+1}|)``
+            (Euclidean norms of the flattened parameters).
+        line_search: ``"wolfe"`` or ``"armijo"``.
+        max_linesearch: maximum loss evaluations per line search, >= 1.
+        progress: None or ``progress(iteration, loss, grad_norm)``, called on the host
+            after every iteration, e.g. :data:`print_progress`.
+
+    Returns:
+        :class:`OptimizeResult`.
+    """
+    maxiter = _check_int("maxiter", maxiter, 0)
+    memory = _check_int("memory", memory, 1)
+    max_linesearch = _check_int("max_linesearch", max_linesearch, 1)
+    if line_search not in ("wolfe", "armijo"):
+        raise ValueError(f"line_search must be 'wolfe' or 'armijo', got {line_search!r}")
+    for name, tol in (("gtol", gtol), ("ftol", ftol), ("xtol", xtol)):
+        _check_tol(name, tol)
+    return _lbfgs_jit(_Static(fun), _Static(progress), x0, gtol, ftol, xtol, maxiter=maxiter,
+                      memory=memory, line_search=line_search, max_linesearch=max_linesearch)
+
+
+def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, *, maxiter, memory, line_search,
+                max_linesearch):
+    fun, progress = fun_s.value, progress_s.value
+    x, unravel = _flatten(x0)
+    n = x.size
+    dtype = x.dtype
+
+    def vg(xf):
+        return jax.value_and_grad(lambda v: _scalar_loss(fun(unravel(v))))(xf)
+
+    search = _wolfe_search if line_search == "wolfe" else _armijo_search
+    f0, g0 = vg(x)
+    gn0 = jnp.linalg.norm(g0)
+    ok0 = _finite(f0, g0)
+    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, _RUNNING))
+    _report(progress, jnp.asarray(0), f0, gn0)
+
+    def cond(c):
+        return (c["reason"] == _RUNNING) & (c["it"] < maxiter)
+
+    def body(c):
+        x, f, g, gn = c["x"], c["f"], c["g"], c["gn"]
+        k, head = c["k"], c["head"]
+        newest = (head - 1) % memory
+        sy = c["S"][newest] @ c["Y"][newest]
+        yy = c["Y"][newest] @ c["Y"][newest]
+        gamma = jnp.where(k > 0, sy / yy, jnp.minimum(1.0, 1.0 / gn))
+        d = _two_loop(g, c["S"], c["Y"], c["rho"], k, head, gamma)
+        descent = jnp.isfinite(g @ d) & (g @ d < 0.0)
+        d = jnp.where(descent, d, -jnp.minimum(1.0, 1.0 / gn) * g)
+        k = jnp.where(descent, k, 0)  # bad direction: restart from steepest descent
+
+        status, alpha, f_new, g_new, any_finite = search(vg, x, f, g, d, 1.0, max_linesearch)
+        ok = status != _LS_FAIL
+        s = alpha * d
+        x_new = x + s
+        y = g_new - g
+        sy_new = s @ y
+        good_pair = ok & (sy_new > 1e-10 * jnp.linalg.norm(s) * jnp.linalg.norm(y))
+        S = c["S"].at[head].set(jnp.where(good_pair, s, c["S"][head]))
+        Y = c["Y"].at[head].set(jnp.where(good_pair, y, c["Y"][head]))
+        rho = c["rho"].at[head].set(jnp.where(good_pair, 1.0 / sy_new, c["rho"][head]))
+        head = jnp.where(good_pair, (head + 1) % memory, head)
+        k = jnp.where(good_pair, jnp.minimum(k + 1, memory), k)
+
+        gn_new = jnp.linalg.norm(g_new)
+        it = c["it"] + ok.astype(c["it"].dtype)
+        f_tol = (ftol > 0) & (f - f_new <= ftol * jnp.maximum(
+            jnp.maximum(jnp.abs(f), jnp.abs(f_new)), 1.0))
+        x_tol = (xtol > 0) & (jnp.linalg.norm(s) <= xtol * (xtol + jnp.linalg.norm(x_new)))
+        reason = jnp.where(
+            ~ok, jnp.where(any_finite, LINESEARCH, NONFINITE),
+            jnp.where(gn_new <= gtol, GTOL,
+                      jnp.where(f_tol, FTOL, jnp.where(x_tol, XTOL, _RUNNING))))
+        hist = _record(c["hist"], it, ok, f_new, gn_new, x_new)
+        out = dict(x=jnp.where(ok, x_new, x), f=jnp.where(ok, f_new, f),
+                   g=jnp.where(ok, g_new, g), gn=jnp.where(ok, gn_new, gn), S=S, Y=Y, rho=rho,
+                   k=k, head=head, it=it, reason=reason, hist=hist)
+        _report(progress, it, out["f"], out["gn"])
+        return out
+
+    carry = dict(x=x, f=f0, g=g0, gn=gn0, S=jnp.zeros((memory, n), dtype),
+                 Y=jnp.zeros((memory, n), dtype), rho=jnp.zeros((memory,), dtype),
+                 k=jnp.zeros((), jnp.int32), head=jnp.zeros((), jnp.int32),
+                 it=jnp.zeros((), jnp.int32), reason=reason0,
+                 hist=_init_history(maxiter, x, f0, gn0))
+    c = lax.while_loop(cond, body, carry)
+    _report_final(progress, c["it"], c["f"], c["gn"])
+    history = _make_history(c["hist"], unravel, c["it"], c["reason"])
+    return OptimizeResult(params=unravel(c["x"]), loss=c["f"], grad_norm=c["gn"],
+                          history=history)
+
+
+_lbfgs_jit = jax.jit(_lbfgs_impl, static_argnums=(0, 1),
+                     static_argnames=("maxiter", "memory", "line_search", "max_linesearch"))
