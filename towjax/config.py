@@ -32,12 +32,38 @@ Sections and keys::
                   thickness_ratio, lift_effectiveness, cd0, oswald, stall_angle_deg
     [controls]    (vehicle) delta_main_deg, delta_tail_deg (constant deflections, deg),
                   or schedule = [[t_s, delta_main_deg, delta_tail_deg], ...] (knots)
-    [ship]        speed (m/s), heading_deg (from +X toward +Y, i.e. to starboard),
+    [ship]        manoeuvre = "straight" | "turn" | "zigzag" | "waypoints" (default
+                  "turn" when a turn_* key is given, else "straight"); speed (m/s),
+                  heading_deg (from +X toward +Y, i.e. to starboard),
                   speed_schedule = [[t_s, speed_m_s], ...] (knots; overrides speed),
                   interpolation = "linear" | "cosine" (speed and heading schedules),
-                  turn_rate_deg_s, turn_start_s, turn_end_s (a turn, + to starboard),
                   start_position = [x, y, z] (m, Z down)
-    [current]     velocity = [Ux, Uy, Uz] (m/s, uniform, inertial X, Y, Z-down)
+                  turn:   turn_rate_deg_s, turn_start_s, turn_end_s (+ to starboard), or
+                          turn_radius_m (m), turn_angle_deg (deg), turn_start_s
+                  zigzag: zigzag_amplitude_deg, turn_rate_deg_s (reversal rate),
+                          zigzag_legs (integer >= 1), zigzag_leg_s (s), turn_start_s
+                  waypoints: waypoints = [[x, y], ...] (m), speed, turn_rate_deg_s
+                          (largest), heading_time_constant_s (10), acceptance_radius_m,
+                          path_dt_s (0.5), path_t_end_s (simulation.t_end)
+                  heave (any manoeuvre): heave_amplitude (m), heave_period_s (s),
+                          heave_phase_deg (numbers or arrays), or heave_spectrum =
+                          "jonswap" | "pierson_moskowitz", heave_hs (m), heave_tp_s (s),
+                          heave_gamma, heave_components (32), heave_seed (0); and
+                          heave_start_s, heave_ramp_s (s)
+    [current]     type = "uniform" (default) | "shear" | "power_law" | "table" |
+                  "gauss_markov" | "sinusoidal" (inertial X, Y, Z-down; m/s, depth z m)
+                  uniform:   velocity = [Ux, Uy, Uz]
+                  shear:     surface_velocity = [Ux, Uy], shear = [dUx/dz, dUy/dz] (1/s),
+                             depth_limit (m, constant below)
+                  power_law: surface_velocity, seabed_depth (m), exponent (7)
+                  table:     depths = [z, ...] (m, increasing), velocities = [[Ux, Uy], ...]
+                  gauss_markov: seed (0), mean_speed (m/s), speed_sigma (m/s), speed_tau_s,
+                             mean_direction_deg, direction_sigma_deg, direction_tau_s,
+                             speed_limits = [min, max] (m/s), dt_s (1), t_end_s
+                             (simulation.t_end), stationary_start (true), profile = {...}
+                  sinusoidal: amplitudes = [[ax, ay], ...] (m/s), periods_s, phases_deg,
+                             base = {type = ..., ...}, profile = {...}
+                  profile (a table): type = "shear" | "power_law" | "table" and its keys
     [simulation]  dt (s), t_end (s), output_interval (s), scheme = "box" |
                   "generalized_alpha", rho_inf (generalized-alpha only, in [0, 1]),
                   newton_tol, max_newton_iterations
@@ -70,6 +96,19 @@ Choices where the keys interact:
   ``turn_end_s`` (default: never ends). With ``interpolation = "cosine"`` the ramp
   is a cosine blend (``turn_rate_deg_s`` is then the mean rate) and ``turn_end_s``
   is required.
+- Manoeuvres (:mod:`towjax.ship`, docs/currents-and-manoeuvres.md): a turn of
+  given radius is :meth:`~towjax.ship.ShipMotion.turn_by` (heading rate speed /
+  radius; needs a constant speed); a zig-zag is
+  :meth:`~towjax.ship.ShipMotion.zigzag` (each leg lasts zigzag_leg_s, at least
+  the reversal turn 2 zigzag_amplitude_deg / turn_rate_deg_s); waypoints are a
+  :class:`~towjax.ship.WaypointPath` starting at waypoints[0] (``heading_deg``,
+  ``speed_schedule`` and ``start_position`` do not apply). Heave keys wrap the
+  ship in a :class:`~towjax.ship.HeavingShip`; the steady state uses S(0), so
+  start the heave later (``heave_start_s``) or fade it in (``heave_ramp_s``).
+- Currents (:mod:`towjax.currents`): the ``gauss_markov`` and ``sinusoidal`` types
+  take an optional depth ``profile`` table (its shape U(z).U(0)/|U(0)|^2 scales the
+  time-varying part); ``base`` is any other current type. A Gauss-Markov current
+  is sampled with ``jax.random.PRNGKey(seed)`` on [0, t_end_s] and held after.
 - Relative paths: ``output.directory`` is relative to the current directory,
   ``body.added_mass_file`` relative to the configuration file's folder.
 
@@ -126,11 +165,18 @@ import numpy as np
 
 from towjax import presets
 from towjax.cable import Cable
-from towjax.currents import UniformCurrent
+from towjax.currents import (
+    GaussMarkovCurrent,
+    LinearShearCurrent,
+    PowerLawCurrent,
+    SinusoidalCurrent,
+    TabulatedCurrent,
+    UniformCurrent,
+)
 from towjax.errors import ConfigError
 from towjax.schedules import Schedule
 from towjax.schemes import BoxScheme, GeneralizedAlpha, Scheme
-from towjax.ship import ShipMotion
+from towjax.ship import Heave, ShipMotion, WaypointPath, with_heave
 from towjax.solver import NewtonOptions
 from towjax.system import TowSystem
 from towjax.terminals import Anchor, PointBody
@@ -427,9 +473,43 @@ _FIN_KEYS = ("name", "chord", "span", "position", "orientation", "movable", "thi
 _CONTROLS_KEYS = ("delta_main_deg", "delta_tail_deg", "schedule")
 #: Vehicle presets of ``body.preset``.
 VEHICLE_PRESETS = ("paper", "none")
-_SHIP_KEYS = ("speed", "heading_deg", "speed_schedule", "interpolation", "turn_rate_deg_s",
-              "turn_start_s", "turn_end_s", "start_position")
-_CURRENT_KEYS = ("velocity",)
+#: Ship manoeuvres of ``ship.manoeuvre``.
+MANOEUVRES = ("straight", "turn", "zigzag", "waypoints")
+_HEAVE_SINE_KEYS = ("heave_amplitude", "heave_period_s", "heave_phase_deg")
+_HEAVE_SPECTRUM_KEYS = ("heave_spectrum", "heave_hs", "heave_tp_s", "heave_gamma",
+                        "heave_components", "heave_seed")
+_HEAVE_KEYS = (*_HEAVE_SINE_KEYS, *_HEAVE_SPECTRUM_KEYS, "heave_start_s", "heave_ramp_s")
+#: [ship] keys and the manoeuvres they apply to (None: all).
+_SHIP_KEY_USE: dict[str, tuple[str, ...] | None] = {
+    "manoeuvre": None, "speed": None, "interpolation": None,
+    "speed_schedule": ("straight", "turn", "zigzag"),
+    "heading_deg": ("straight", "turn", "zigzag"),
+    "start_position": ("straight", "turn", "zigzag"),
+    "turn_rate_deg_s": ("turn", "zigzag", "waypoints"),
+    "turn_start_s": ("turn", "zigzag"), "turn_end_s": ("turn",),
+    "turn_radius_m": ("turn",), "turn_angle_deg": ("turn",),
+    "zigzag_amplitude_deg": ("zigzag",), "zigzag_legs": ("zigzag",), "zigzag_leg_s": ("zigzag",),
+    "waypoints": ("waypoints",), "heading_time_constant_s": ("waypoints",),
+    "acceptance_radius_m": ("waypoints",), "path_dt_s": ("waypoints",),
+    "path_t_end_s": ("waypoints",),
+    **{k: None for k in _HEAVE_KEYS},
+}
+_SHIP_KEYS = tuple(_SHIP_KEY_USE)
+#: Current models of ``current.type``.
+CURRENT_TYPES = ("uniform", "shear", "power_law", "table", "gauss_markov", "sinusoidal")
+#: Depth models allowed as ``current.profile`` (and as ``current.base`` with the others).
+PROFILE_TYPES = ("shear", "power_law", "table")
+_CURRENT_TYPE_KEYS: dict[str, tuple[str, ...]] = {
+    "uniform": ("type", "velocity"),
+    "shear": ("type", "surface_velocity", "shear", "depth_limit"),
+    "power_law": ("type", "surface_velocity", "seabed_depth", "exponent"),
+    "table": ("type", "depths", "velocities"),
+    "gauss_markov": ("type", "seed", "mean_speed", "speed_sigma", "speed_tau_s",
+                     "mean_direction_deg", "direction_sigma_deg", "direction_tau_s",
+                     "speed_limits", "dt_s", "t_end_s", "stationary_start", "profile"),
+    "sinusoidal": ("type", "amplitudes", "periods_s", "phases_deg", "base", "profile"),
+}
+_CURRENT_KEYS = _CURRENT_TYPE_KEYS["uniform"]
 _SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newton_tol",
                     "max_newton_iterations")
 _OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
@@ -672,22 +752,176 @@ def _speed_schedule(sec: _Section) -> tuple[list[float], list[float]] | None:
     return times, speeds
 
 
-def _ship(sec: _Section) -> ShipMotion:
-    shape = sec.string("interpolation", _default(ShipMotion, "shape"),
-                       choices=("linear", "cosine"))
+def _manoeuvre(sec: _Section) -> str:
+    """``ship.manoeuvre``; by default "turn" when a turn key is given (the older form
+    of a turn had no ``manoeuvre``), else "straight". Keys of other manoeuvres are
+    errors."""
+    turn = any(sec.has(k) for k in ("turn_rate_deg_s", "turn_radius_m", "turn_angle_deg"))
+    default = "turn" if turn else "straight"
+    kind = sec.string("manoeuvre", default, choices=MANOEUVRES)
+    for key in sec.table:
+        use = _SHIP_KEY_USE[key]
+        if use is not None and kind not in use:
+            hint = ("; a turn is given by ship.turn_rate_deg_s or ship.turn_radius_m"
+                    if kind == "straight" and key.startswith("turn_") else "")
+            raise ConfigError(sec.field(key), sec.table[key],
+                              f'not used with ship.manoeuvre = "{kind}" (it applies to '
+                              + ", ".join(f'"{m}"' for m in use) + ")" + hint)
+    return kind
+
+
+def _required(sec: _Section, key: str, kind: str, what: str) -> None:
+    if not sec.has(key):
+        raise ConfigError(sec.field(key), None,
+                          f'required when ship.manoeuvre = "{kind}" ({what})')
+
+
+def _numbers(sec: _Section, key: str, default: Any = None, minimum: float | None = None,
+             strict: bool = False) -> list[float] | None:
+    """A number or a non-empty array of numbers, as a list."""
+    if not sec.has(key):
+        return default
+    v = sec.table[key]
+    if isinstance(v, list):
+        values = sec.vector(key)
+    else:
+        values = [sec.number(key)]
+    for i, x in enumerate(values):
+        if minimum is not None and (x <= minimum if strict else x < minimum):
+            name = sec.field(key) + (f"[{i}]" if isinstance(v, list) else "")
+            raise ConfigError(name, x, f"must be a finite number {'>' if strict else '>='} "
+                              f"{minimum:g}")
+    return values
+
+
+def _heave(sec: _Section) -> Heave | None:
+    """The tow point's heave (the ``heave_*`` keys), None without them."""
+    if not any(sec.has(k) for k in _HEAVE_KEYS):
+        return None
+    start = sec.number("heave_start_s", 0.0)
+    ramp = sec.number("heave_ramp_s", 0.0, minimum=0.0)
+    sine = [k for k in _HEAVE_SINE_KEYS if sec.has(k)]
+    spectrum = [k for k in _HEAVE_SPECTRUM_KEYS if sec.has(k)]
+    if sine and spectrum:
+        raise ConfigError(sec.field(spectrum[0]), sec.table[spectrum[0]],
+                          "give the heave as sinusoids (heave_amplitude, heave_period_s, "
+                          "heave_phase_deg) or as a spectrum (heave_spectrum, heave_hs, "
+                          f"heave_tp_s, ...), not both (ship.{sine[0]} is given)")
+    if spectrum:
+        kind = sec.string("heave_spectrum", None, choices=("jonswap", "pierson_moskowitz"))
+        if kind is None:
+            raise ConfigError("ship.heave_spectrum", None,
+                              f'required with ship.{spectrum[0]} ("jonswap" or '
+                              '"pierson_moskowitz")')
+        for key in ("heave_hs", "heave_tp_s"):
+            if not sec.has(key):
+                raise ConfigError(sec.field(key), None, "required with ship.heave_spectrum")
+        if kind != "jonswap" and sec.has("heave_gamma"):
+            raise ConfigError("ship.heave_gamma", sec.table["heave_gamma"],
+                              'applies only to heave_spectrum = "jonswap"')
+        import jax
+
+        seed = sec.integer("heave_seed", 0, minimum=0)
+        return Heave.from_spectrum(
+            jax.random.PRNGKey(seed), hs=sec.number("heave_hs", minimum=0.0),
+            tp=sec.number("heave_tp_s", minimum=0.0, strict=True), spectrum=kind,
+            gamma=sec.number("heave_gamma", 3.3, minimum=1.0, maximum=10.0),
+            n_components=sec.integer("heave_components", 32, minimum=1), start=start,
+            ramp=ramp)
+    if not sec.has("heave_amplitude") or not sec.has("heave_period_s"):
+        missing = "heave_period_s" if sec.has("heave_amplitude") else "heave_amplitude"
+        raise ConfigError(sec.field(missing), None, "required for a heave given as sinusoids "
+                          "(heave_amplitude m, heave_period_s s, heave_phase_deg)")
+    amp = _numbers(sec, "heave_amplitude")
+    periods = _numbers(sec, "heave_period_s", minimum=0.0, strict=True)
+    phases = _numbers(sec, "heave_phase_deg", [0.0] * len(amp))
+    for key, values in (("heave_period_s", periods), ("heave_phase_deg", phases)):
+        if len(values) != len(amp):
+            raise ConfigError(sec.field(key), sec.table.get(key),
+                              f"needs as many entries as ship.heave_amplitude ({len(amp)})")
+    return Heave(amplitudes=jnp.asarray(amp, dtype=float),
+                 periods=jnp.asarray(periods, dtype=float),
+                 phases=jnp.deg2rad(jnp.asarray(phases, dtype=float)), start=start, ramp=ramp)
+
+
+def _waypoints(sec: _Section, t_end: float) -> WaypointPath:
+    """``ship.manoeuvre = "waypoints"``."""
+    kind = "waypoints"
+    _required(sec, "waypoints", kind, "[[x, y], ...] in m, at least two")
+    _required(sec, "turn_rate_deg_s", kind, "the largest turn rate, deg/s")
+    f = sec.field("waypoints")
+    rows = sec.table["waypoints"]
+    if not isinstance(rows, list) or len(rows) < 2:
+        raise ConfigError(f, rows, "expected an array of at least two [x, y] points (m)")
+    points = []
+    for i, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != 2:
+            raise ConfigError(f"{f}[{i}]", row, "expected a point [x, y] (m)")
+        points.append([_number(f"{f}[{i}][{j}]", row[j]) for j in (0, 1)])
+    for i in range(len(points) - 1):
+        if points[i] == points[i + 1]:
+            raise ConfigError(f, rows, f"waypoints [{i}] and [{i + 1}] are the same point")
+    speed = sec.number("speed", float(np.asarray(_default(ShipMotion, "speeds"))[0]),
+                       minimum=0.0, strict=True)
+    rate = math.radians(sec.number("turn_rate_deg_s", minimum=0.0, strict=True))
+    tc = sec.number("heading_time_constant_s", 10.0, minimum=0.0, strict=True)
+    radius = sec.number("acceptance_radius_m", None, minimum=0.0, strict=True)
+    dt = sec.number("path_dt_s", 0.5, minimum=0.0, strict=True)
+    end = sec.number("path_t_end_s", t_end, minimum=0.0, strict=True)
+    end = math.ceil(end / dt - 1e-9) * dt
+    return WaypointPath.build(jnp.asarray(points, dtype=float), speed, t_end=end, dt=dt,
+                              turn_rate_max=rate, time_constant=tc,
+                              acceptance_radius=radius)
+
+
+def _ship_interpolation(table: Any) -> str:
+    """``ship.interpolation`` (also the interpolation of ``[controls]`` schedules)."""
+    return _Section("ship", table, _SHIP_KEYS).string(
+        "interpolation", _default(ShipMotion, "shape"), choices=("linear", "cosine"))
+
+
+def _ship(sec: _Section, t_end: float = 100.0) -> Any:
+    """The ship of ``[ship]``: a :class:`ShipMotion` (straight, turn, zigzag) or a
+    :class:`WaypointPath`, wrapped in a :class:`HeavingShip` with ``heave_*`` keys.
+    ``t_end`` (s) is the default end of a waypoint path's grid (the run's)."""
+    kind = _manoeuvre(sec)
+    shape = _ship_interpolation(sec.table)
+    heave = _heave(sec)
+    if kind == "waypoints":
+        return with_heave(_waypoints(sec, t_end), heave)
     speed = sec.number("speed", float(np.asarray(_default(ShipMotion, "speeds"))[0]),
                        minimum=0.0)
     schedule = _speed_schedule(sec)
     speed_times, speeds = schedule if schedule is not None else ([0.0], [speed])
     heading = math.radians(sec.number("heading_deg", 0.0))
-    rate = sec.number("turn_rate_deg_s", None)
-    if rate is None:
-        for key in ("turn_start_s", "turn_end_s"):
+    start_position = sec.vector("start_position", [0.0, 0.0, 0.0], length=3)
+    heading_times, headings = [0.0], [heading]
+    if kind == "turn" and (sec.has("turn_radius_m") or sec.has("turn_angle_deg")):
+        for key in ("turn_rate_deg_s", "turn_end_s"):
             if sec.has(key):
                 raise ConfigError(sec.field(key), sec.table[key],
-                                  "only used together with ship.turn_rate_deg_s")
-        heading_times, headings = [0.0], [heading]
-    else:
+                                  "give a turn as turn_radius_m and turn_angle_deg, or as "
+                                  "turn_rate_deg_s (and turn_end_s), not both")
+        for key in ("turn_radius_m", "turn_angle_deg"):
+            if not sec.has(key):
+                raise ConfigError(sec.field(key), None, "required with ship."
+                                  + ("turn_angle_deg" if key == "turn_radius_m"
+                                     else "turn_radius_m"))
+        if schedule is not None:
+            raise ConfigError("ship.speed_schedule", sec.table["speed_schedule"],
+                              "a turn of given radius (ship.turn_radius_m) needs a constant "
+                              "ship.speed")
+        if not speed > 0.0:
+            raise ConfigError("ship.speed", speed, "must be > 0 for a turn of given radius")
+        m = ShipMotion.turn_by(speed, sec.number("turn_radius_m", minimum=0.0, strict=True),
+                               math.radians(sec.number("turn_angle_deg")),
+                               start=sec.number("turn_start_s", 0.0), heading=heading,
+                               shape=shape)
+        heading_times, headings = m.heading_times, m.headings
+    elif kind == "turn":
+        _required(sec, "turn_rate_deg_s", kind, "deg/s, + to starboard; or turn_radius_m "
+                  "and turn_angle_deg")
+        rate = sec.number("turn_rate_deg_s")
         start = sec.number("turn_start_s", 0.0)
         end = sec.number("turn_end_s", None)
         if end is None:
@@ -700,12 +934,30 @@ def _ship(sec: _Section) -> ShipMotion:
                               f"must be later than ship.turn_start_s = {start:g} s")
         heading_times = [start, end]
         headings = [heading, heading + math.radians(rate) * (end - start)]
-    start_position = sec.vector("start_position", [0.0, 0.0, 0.0], length=3)
-    return ShipMotion(speed_times=jnp.asarray(speed_times, dtype=float),
+    elif kind == "zigzag":
+        for key, what in (("zigzag_amplitude_deg", "deg, the heading deviation"),
+                          ("turn_rate_deg_s", "deg/s, the rate of the reversals"),
+                          ("zigzag_legs", "the number of legs"),
+                          ("zigzag_leg_s", "s, the duration of a leg")):
+            _required(sec, key, kind, what)
+        amp = math.radians(sec.number("zigzag_amplitude_deg"))
+        rate = math.radians(sec.number("turn_rate_deg_s", minimum=0.0, strict=True))
+        legs = sec.integer("zigzag_legs", minimum=1)
+        leg = sec.number("zigzag_leg_s", minimum=0.0, strict=True)
+        if leg < 2.0 * abs(amp) / rate:
+            raise ConfigError("ship.zigzag_leg_s", leg,
+                              "must be at least the reversal turn 2 zigzag_amplitude_deg / "
+                              f"turn_rate_deg_s = {2.0 * abs(amp) / rate:.4g} s")
+        m = ShipMotion.zigzag(max(speed, 0.0), amp, rate, legs, leg,
+                              start=sec.number("turn_start_s", 0.0), heading=heading,
+                              shape=shape)
+        heading_times, headings = m.heading_times, m.headings
+    ship = ShipMotion(speed_times=jnp.asarray(speed_times, dtype=float),
                       speeds=jnp.asarray(speeds, dtype=float),
                       heading_times=jnp.asarray(heading_times, dtype=float),
                       headings=jnp.asarray(headings, dtype=float),
                       start_position=jnp.asarray(start_position, dtype=float), shape=shape)
+    return with_heave(ship, heave)
 
 
 def _kind(name: str, table: Any, choices: tuple[str, ...]) -> str:
@@ -821,9 +1073,123 @@ def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
     return ControlLoop(params, commands, start)
 
 
-def _current(sec: _Section) -> UniformCurrent:
-    return UniformCurrent(jnp.asarray(sec.vector("velocity", [0.0, 0.0, 0.0], length=3),
-                                      dtype=float))
+def _rows(sec: _Section, key: str, width: int, what: str) -> list[list[float]]:
+    """A non-empty array of rows of ``width`` finite numbers."""
+    f = sec.field(key)
+    rows = sec.table[key]
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(f, rows, f"expected a non-empty array of {what} rows")
+    out = []
+    for i, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != width:
+            raise ConfigError(f"{f}[{i}]", row, f"expected a row {what}")
+        out.append([_number(f"{f}[{i}][{j}]", x) for j, x in enumerate(row)])
+    return out
+
+
+def _current_required(sec: _Section, key: str, kind: str, what: str) -> None:
+    if not sec.has(key):
+        raise ConfigError(sec.field(key), None, f'required when {sec.name}.type = "{kind}" '
+                          f"({what})")
+
+
+def _current(table: Any, t_end: float = 100.0, name: str = "current",
+             allowed: tuple[str, ...] = CURRENT_TYPES) -> Any:
+    """The current of ``[current]`` (``type`` among ``allowed``, default "uniform").
+
+    ``t_end`` (s) is the default end of a Gauss-Markov realisation (the run's);
+    ``name`` the section's dotted name (``current.profile`` for a nested profile).
+    """
+    kind = _kind(name, table, allowed)
+    sec = _Section(name, table, _CURRENT_TYPE_KEYS[kind])
+    if kind == "uniform":
+        return UniformCurrent(jnp.asarray(sec.vector("velocity", [0.0, 0.0, 0.0], length=3),
+                                          dtype=float))
+    if kind == "shear":
+        return LinearShearCurrent(
+            surface_velocity=jnp.asarray(sec.vector("surface_velocity", [0.0, 0.0], length=2)),
+            shear=jnp.asarray(sec.vector("shear", [0.0, 0.0], length=2)),
+            depth_limit=sec.number("depth_limit", math.inf, minimum=0.0, strict=True))
+    if kind == "power_law":
+        _current_required(sec, "seabed_depth", kind, "the water depth H, m")
+        return PowerLawCurrent(
+            surface_velocity=jnp.asarray(sec.vector("surface_velocity", [0.0, 0.0], length=2)),
+            seabed_depth=sec.number("seabed_depth", minimum=0.0, strict=True),
+            exponent=sec.number("exponent", 7.0, minimum=0.0, strict=True))
+    if kind == "table":
+        _current_required(sec, "depths", kind, "[z, ...] in m, increasing")
+        _current_required(sec, "velocities", kind, "[[ux, uy], ...] in m/s, one per depth")
+        depths = sec.vector("depths")
+        if any(b <= a for a, b in zip(depths, depths[1:], strict=False)):
+            raise ConfigError(sec.field("depths"), depths, "must be strictly increasing (m)")
+        velocities = _rows(sec, "velocities", 2, "[ux, uy] (m/s)")
+        if len(velocities) != len(depths):
+            raise ConfigError(sec.field("velocities"), sec.table["velocities"],
+                              f"needs one [ux, uy] row per depth ({len(depths)}), got "
+                              f"{len(velocities)}")
+        return TabulatedCurrent(depths=jnp.asarray(depths, dtype=float),
+                                velocities=jnp.asarray(velocities, dtype=float))
+    profile = None
+    if sec.has("profile"):
+        profile = _current(sec.table["profile"], t_end, f"{name}.profile", PROFILE_TYPES)
+    if kind == "gauss_markov":
+        import jax
+
+        _current_required(sec, "mean_speed", kind, "m/s")
+        speed_sigma = sec.number("speed_sigma", 0.0, minimum=0.0)
+        dir_sigma = sec.number("direction_sigma_deg", 0.0, minimum=0.0)
+        if speed_sigma > 0.0:
+            _current_required(sec, "speed_tau_s", kind, "s, with speed_sigma > 0")
+        if dir_sigma > 0.0:
+            _current_required(sec, "direction_tau_s", kind, "s, with direction_sigma_deg > 0")
+        limits = sec.vector("speed_limits", None, length=2)
+        if limits is not None and not limits[0] < limits[1]:
+            raise ConfigError(sec.field("speed_limits"), limits,
+                              "must be [lower, upper] (m/s) with lower < upper")
+        dt = sec.number("dt_s", 1.0, minimum=0.0, strict=True)
+        end = sec.number("t_end_s", t_end, minimum=0.0, strict=True)
+        end = math.ceil(end / dt - 1e-9) * dt
+        return GaussMarkovCurrent.sample(
+            jax.random.PRNGKey(sec.integer("seed", 0, minimum=0)), t_end=end, dt=dt,
+            mean_speed=sec.number("mean_speed"), speed_sigma=speed_sigma,
+            speed_tau=sec.number("speed_tau_s", 1.0, minimum=0.0, strict=True),
+            mean_direction=math.radians(sec.number("mean_direction_deg", 0.0)),
+            direction_sigma=math.radians(dir_sigma),
+            direction_tau=sec.number("direction_tau_s", 1.0, minimum=0.0, strict=True),
+            speed_limits=None if limits is None else tuple(limits), profile=profile,
+            stationary_start=sec.boolean("stationary_start", True))
+    # sinusoidal
+    _current_required(sec, "amplitudes", kind, "[[ax, ay], ...] in m/s")
+    _current_required(sec, "periods_s", kind, "[T, ...] in s, one per amplitude row")
+    amplitudes = _rows(sec, "amplitudes", 2, "[ax, ay] (m/s)")
+    periods = sec.vector("periods_s", minimum=0.0)
+    phases = sec.vector("phases_deg", [0.0] * len(amplitudes))
+    for key, values in (("periods_s", periods), ("phases_deg", phases)):
+        if len(values) != len(amplitudes):
+            raise ConfigError(sec.field(key), sec.table.get(key),
+                              f"needs one entry per row of {name}.amplitudes "
+                              f"({len(amplitudes)}), got {len(values)}")
+    for i, p in enumerate(periods):
+        if not p > 0.0:
+            raise ConfigError(f"{sec.field('periods_s')}[{i}]", p, "must be > 0 (s)")
+    base = None
+    if sec.has("base"):
+        base = _current(sec.table["base"], t_end, f"{name}.base",
+                        tuple(k for k in CURRENT_TYPES if k != "sinusoidal"))
+    return SinusoidalCurrent(amplitudes=jnp.asarray(amplitudes, dtype=float),
+                             periods=jnp.asarray(periods, dtype=float),
+                             phases=jnp.deg2rad(jnp.asarray(phases, dtype=float)),
+                             base=base, profile=profile)
+
+
+def _run_t_end(data: Mapping[str, Any]) -> float:
+    """``simulation.t_end`` if it is a valid number, else the default (s): the default
+    length of time grids in ``[ship]`` and ``[current]`` (checked later)."""
+    sim = data.get("simulation", {})
+    v = sim.get("t_end") if isinstance(sim, Mapping) else None
+    if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0:
+        return float(v)
+    return float(_default(RunConfig, "t_end"))
 
 
 def _output(sec: _Section) -> OutputSettings:
@@ -863,13 +1229,15 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     cable = _cable(section("cable", _CABLE_KEYS), vehicle=is_vehicle)
     water = _water(section("water", _WATER_KEYS))
     body = _body(body_table, base_dir)
-    ship = _ship(section("ship", _SHIP_KEYS))
-    current = _current(section("current", _CURRENT_KEYS))
+    t_end_hint = _run_t_end(data)
+    ship = _ship(section("ship", _SHIP_KEYS), t_end_hint)
+    current = _current(data.get("current", {}), t_end_hint)
     system = validate_system(TowSystem(cable=cable, terminal=body, ship=ship, water=water,
                                        current=current))
     preset = (_Section("body", body_table, _VEHICLE_KEYS).string("preset", "paper")
               if is_vehicle else None)
-    inputs = _controls(section("controls", _CONTROLS_KEYS), body, preset, ship.shape)
+    inputs = _controls(section("controls", _CONTROLS_KEYS), body, preset,
+                       _ship_interpolation(data.get("ship", {})))
     loop = _loop(data, body)
 
     sim = section("simulation", _SIMULATION_KEYS)

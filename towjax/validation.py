@@ -24,10 +24,18 @@ import jax
 import numpy as np
 
 from towjax.cable import Cable
-from towjax.currents import UniformCurrent
+from towjax.currents import (
+    GaussMarkovCurrent,
+    LinearShearCurrent,
+    PowerLawCurrent,
+    SinusoidalCurrent,
+    SumCurrent,
+    TabulatedCurrent,
+    UniformCurrent,
+)
 from towjax.errors import ConfigError
 from towjax.schedules import Schedule
-from towjax.ship import ShipMotion
+from towjax.ship import Heave, HeavingShip, ShipMotion, WaypointPath
 from towjax.system import TowSystem
 from towjax.terminals import Anchor, PointBody
 from towjax.vehicle import HORIZONTAL, VERTICAL, Vehicle
@@ -41,6 +49,8 @@ __all__ = [
     "is_traced",
     "validate_cable",
     "validate_current",
+    "validate_gauss_markov",
+    "validate_heave",
     "validate_inputs",
     "validate_ship",
     "validate_system",
@@ -320,9 +330,42 @@ def validate_inputs(terminal: Any, inputs: Any, prefix: str = "controls") -> Any
     return inputs
 
 
-def validate_ship(ship: ShipMotion, prefix: str = "ship") -> None:
-    """Ship schedules: knot times strictly increasing, as many values as knots, every
-    number finite; start_position (3,) finite; shape "linear" or "cosine"."""
+def validate_ship(ship: Any, prefix: str = "ship") -> None:
+    """The ship model.
+
+    - :class:`ShipMotion`: knot times strictly increasing, as many values as knots,
+      every number finite; start_position (3,) finite; shape "linear" or "cosine".
+    - :class:`~towjax.ship.WaypointPath`: waypoints (K, 2) finite with K >= 2, no
+      two consecutive ones equal; speed > 0 (m/s); dt > 0 (s); headings, track and
+      start_position finite.
+    - :class:`~towjax.ship.HeavingShip`: its ship as above and its heave
+      (:func:`validate_heave`, named ``ship.heave_*``).
+    - anything else: every array leaf finite.
+    """
+    if isinstance(ship, HeavingShip):
+        validate_ship(ship.ship, prefix)
+        validate_heave(ship.heave, prefix)
+        return
+    if isinstance(ship, WaypointPath):
+        wp = check_array(f"{prefix}.waypoints", ship.waypoints, shape=(None, 2))
+        if wp is not None:
+            if wp.shape[0] < 2:
+                raise ConfigError(f"{prefix}.waypoints", _plain(wp),
+                                  "needs at least two waypoints [x, y] (m)")
+            same = np.flatnonzero(np.all(np.diff(wp, axis=0) == 0.0, axis=1))
+            if same.size:
+                i = int(same[0])
+                raise ConfigError(f"{prefix}.waypoints", _plain(wp),
+                                  f"waypoints [{i}] and [{i + 1}] are the same point")
+        check_number(f"{prefix}.speed", ship.speed, minimum=0.0, strict=True)
+        check_number(f"{prefix}.dt", ship.dt, minimum=0.0, strict=True)
+        check_array(f"{prefix}.headings", ship.headings, shape=(None,))
+        check_array(f"{prefix}.track", ship.track, shape=(None, 2))
+        check_array(f"{prefix}.start_position", ship.start_position, shape=(3,))
+        return
+    if not isinstance(ship, ShipMotion):
+        _validate_leaves(ship, prefix)
+        return
     for times, values in (("speed_times", "speeds"), ("heading_times", "headings")):
         t = check_array(f"{prefix}.{times}", getattr(ship, times), shape=(None,),
                         increasing=True)
@@ -336,13 +379,134 @@ def validate_ship(ship: ShipMotion, prefix: str = "ship") -> None:
         raise ConfigError(f"{prefix}.interpolation", ship.shape, 'must be "linear" or "cosine"')
 
 
+def validate_heave(heave: Heave, prefix: str = "ship") -> None:
+    """Heave of the tow point: amplitudes (n,) finite (m), periods (n,) > 0 (s),
+    phases (n,) finite (rad), start finite (s), ramp >= 0 (s); named
+    ``ship.heave_amplitude``, ``ship.heave_period_s``, ``ship.heave_phase_deg``,
+    ``ship.heave_start_s``, ``ship.heave_ramp_s``."""
+    a = check_array(f"{prefix}.heave_amplitude", _atleast_1d(heave.amplitudes),
+                    shape=(None,))
+    p = check_array(f"{prefix}.heave_period_s", _atleast_1d(heave.periods), shape=(None,))
+    f = check_array(f"{prefix}.heave_phase_deg", _atleast_1d(heave.phases), shape=(None,))
+    if p is not None and np.any(p <= 0.0):
+        raise ConfigError(f"{prefix}.heave_period_s", _plain(p), "every period must be > 0 (s)")
+    for name, arr in (("heave_period_s", p), ("heave_phase_deg", f)):
+        if a is not None and arr is not None and arr.shape != a.shape:
+            raise ConfigError(f"{prefix}.{name}", _plain(arr),
+                              f"must have as many entries as {prefix}.heave_amplitude "
+                              f"({a.shape[0]}), got {arr.shape[0]}")
+    check_number(f"{prefix}.heave_start_s", heave.start)
+    check_number(f"{prefix}.heave_ramp_s", heave.ramp, minimum=0.0)
+
+
+def _atleast_1d(value: Any) -> Any:
+    """``value`` with at least one dimension (tracers untouched)."""
+    return value if is_traced(value) else np.atleast_1d(np.asarray(value))
+
+
+def _check_profile(profile: Any, prefix: str) -> None:
+    if profile is None:
+        return
+    if not isinstance(profile, UniformCurrent | LinearShearCurrent | PowerLawCurrent
+                      | TabulatedCurrent):
+        raise ConfigError(f"{prefix}.type", type(profile).__name__,
+                          "a depth profile must be a uniform, shear, power_law or table "
+                          "current")
+    validate_current(profile, prefix)
+
+
 def validate_current(current: Any, prefix: str = "current") -> None:
-    """Current: a :class:`UniformCurrent` velocity (3,) finite (m/s); for other
-    current types every array leaf must be finite."""
+    """The current model (names as in the ``[current]`` TOML section).
+
+    - :class:`UniformCurrent`: velocity (3,) finite (m/s).
+    - :class:`~towjax.currents.LinearShearCurrent`: surface_velocity, shear (2,)
+      finite; depth_limit > 0 (m; inf allowed).
+    - :class:`~towjax.currents.PowerLawCurrent`: surface_velocity (2,) finite;
+      seabed_depth > 0 (m); exponent > 0.
+    - :class:`~towjax.currents.TabulatedCurrent`: depths (K,) finite and strictly
+      increasing; velocities (K, 2) finite.
+    - :class:`~towjax.currents.GaussMarkovCurrent`: dt > 0 (s); speeds, directions
+      (M,) finite and of equal length; profile (``current.profile``) a valid depth
+      model or None.
+    - :class:`~towjax.currents.SinusoidalCurrent`: amplitudes (n, 2), periods (n,)
+      > 0 (s), phases (n,) finite; base (``current.base``) and profile valid.
+    - :class:`~towjax.currents.SumCurrent`: each component (``current.components[i]``).
+    - anything else: every array leaf finite.
+    """
     if isinstance(current, UniformCurrent):
         check_array(f"{prefix}.velocity", current.velocity_xyz, shape=(3,))
+    elif isinstance(current, LinearShearCurrent):
+        check_array(f"{prefix}.surface_velocity", current.surface_velocity, shape=(2,))
+        check_array(f"{prefix}.shear", current.shear, shape=(2,))
+        limit = current.depth_limit
+        if not is_traced(limit):
+            v = _scalar(f"{prefix}.depth_limit", limit)
+            if math.isnan(v) or not v > 0.0:
+                raise ConfigError(f"{prefix}.depth_limit", limit,
+                                  "must be a number > 0 (m; inf for no limit)")
+    elif isinstance(current, PowerLawCurrent):
+        check_array(f"{prefix}.surface_velocity", current.surface_velocity, shape=(2,))
+        check_number(f"{prefix}.seabed_depth", current.seabed_depth, minimum=0.0, strict=True)
+        check_number(f"{prefix}.exponent", current.exponent, minimum=0.0, strict=True)
+    elif isinstance(current, TabulatedCurrent):
+        d = check_array(f"{prefix}.depths", _atleast_1d(current.depths), shape=(None,),
+                        increasing=True)
+        v = check_array(f"{prefix}.velocities", current.velocities, shape=(None, 2))
+        if d is not None and v is not None and v.shape[0] != d.shape[0]:
+            raise ConfigError(f"{prefix}.velocities", _plain(v),
+                              f"needs one [ux, uy] row per depth ({d.shape[0]}), got "
+                              f"{v.shape[0]}")
+    elif isinstance(current, GaussMarkovCurrent):
+        check_number(f"{prefix}.dt_s", current.dt, minimum=0.0, strict=True)
+        s = check_array(f"{prefix}.speeds", current.speeds, shape=(None,))
+        b = check_array(f"{prefix}.directions", current.directions, shape=(None,))
+        if s is not None and b is not None and s.shape != b.shape:
+            raise ConfigError(f"{prefix}.directions", _plain(b),
+                              f"must have as many entries as {prefix}.speeds ({s.shape[0]})")
+        _check_profile(current.profile, f"{prefix}.profile")
+    elif isinstance(current, SinusoidalCurrent):
+        a = check_array(f"{prefix}.amplitudes", current.amplitudes, shape=(None, 2))
+        p = check_array(f"{prefix}.periods_s", _atleast_1d(current.periods),
+                        shape=(None,))
+        f = check_array(f"{prefix}.phases_deg", _atleast_1d(current.phases), shape=(None,))
+        if p is not None and np.any(p <= 0.0):
+            raise ConfigError(f"{prefix}.periods_s", _plain(p), "every period must be > 0 (s)")
+        for name, arr in (("periods_s", p), ("phases_deg", f)):
+            if a is not None and arr is not None and arr.shape[0] != a.shape[0]:
+                raise ConfigError(f"{prefix}.{name}", _plain(arr),
+                                  f"needs one entry per row of {prefix}.amplitudes "
+                                  f"({a.shape[0]}), got {arr.shape[0]}")
+        if current.base is not None:
+            validate_current(current.base, f"{prefix}.base")
+        _check_profile(current.profile, f"{prefix}.profile")
+    elif isinstance(current, SumCurrent):
+        for i, c in enumerate(current.components):
+            validate_current(c, f"{prefix}.components[{i}]")
     else:
         _validate_leaves(current, prefix)
+
+
+def validate_gauss_markov(*, t_end: Any, dt: Any, mean_speed: Any, speed_sigma: Any,
+                          speed_tau: Any, mean_direction: Any, direction_sigma: Any,
+                          direction_tau: Any, speed_limits: Any = None,
+                          prefix: str = "current") -> None:
+    """Arguments of :meth:`~towjax.currents.GaussMarkovCurrent.sample` (named
+    ``<prefix>.<argument>``): t_end >= 0 and dt > 0 (s); means finite; sigmas >= 0;
+    correlation times tau > 0 (s); speed_limits [lower, upper] with lower < upper.
+    Traced values are skipped."""
+    check_number(f"{prefix}.t_end", t_end, minimum=0.0)
+    check_number(f"{prefix}.dt", dt, minimum=0.0, strict=True)
+    for name, mean, sigma, tau in (("speed", mean_speed, speed_sigma, speed_tau),
+                                   ("direction", mean_direction, direction_sigma,
+                                    direction_tau)):
+        check_number(f"{prefix}.mean_{name}", mean)
+        check_number(f"{prefix}.{name}_sigma", sigma, minimum=0.0)
+        check_number(f"{prefix}.{name}_tau", tau, minimum=0.0, strict=True)
+    if speed_limits is not None and not is_traced(speed_limits):
+        lim = np.asarray(speed_limits, dtype=float)
+        if lim.shape != (2,) or np.isnan(lim).any() or not lim[0] < lim[1]:
+            raise ConfigError(f"{prefix}.speed_limits", _plain(lim),
+                              "must be [lower, upper] (m/s) with lower < upper")
 
 
 def _validate_leaves(tree: Any, prefix: str) -> None:
