@@ -15,7 +15,15 @@ jax.config.update("jax_enable_x64", True)
 from towjax import presets  # noqa: E402
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
-from towjax.currents import UniformCurrent  # noqa: E402
+from towjax.currents import (  # noqa: E402
+    GaussMarkovCurrent,
+    LinearShearCurrent,
+    PowerLawCurrent,
+    SinusoidalCurrent,
+    SumCurrent,
+    TabulatedCurrent,
+    UniformCurrent,
+)
 from towjax.errors import (  # noqa: E402
     ConfigError,
     ConvergenceError,
@@ -24,15 +32,29 @@ from towjax.errors import (  # noqa: E402
 )
 from towjax.schedules import Schedule  # noqa: E402
 from towjax.schemes import BoxScheme, GeneralizedAlpha  # noqa: E402
-from towjax.ship import ShipMotion  # noqa: E402
+from towjax.ship import Heave, HeavingShip, ShipMotion, WaypointPath  # noqa: E402
 from towjax.simulation import Results, simulate  # noqa: E402
-from towjax.steady import SteadyState, steady_state  # noqa: E402
+from towjax.steady import SteadyState, steady_state, steady_state_traced  # noqa: E402
 from towjax.system import TowSystem, Water  # noqa: E402
 from towjax.terminals import Anchor, PointBody  # noqa: E402
+from towjax.trajectory import Trajectory, check_trajectory, closed_loop_run  # noqa: E402
 from towjax.validation import validate_system  # noqa: E402
 from towjax.vehicle import Fin, Vehicle  # noqa: E402
 
 __all__ = [
+    "GaussMarkovCurrent",
+    "Heave",
+    "HeavingShip",
+    "LinearShearCurrent",
+    "PowerLawCurrent",
+    "SinusoidalCurrent",
+    "SumCurrent",
+    "TabulatedCurrent",
+    "Trajectory",
+    "WaypointPath",
+    "check_trajectory",
+    "closed_loop_run",
+    "steady_state_traced",
     "Anchor",
     "BoxScheme",
     "Cable",

@@ -1289,3 +1289,59 @@ def load_config(path: str | os.PathLike) -> RunConfig:
     except OSError as exc:
         raise ConfigError("config", str(path), f"cannot be read: {exc.strerror}") from exc
     return config_from_dict(data, source=str(path))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        if not math.isfinite(v):
+            return "inf" if v > 0 else "-inf" if v < 0 else "nan"
+        return repr(v)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ", ".join(_toml_value(v) for v in list(value)) + "]"
+    raise ConfigError("config", value, f"cannot write a {type(value).__name__} to TOML")
+
+
+def dump_toml(data: Mapping[str, Any]) -> str:
+    """A TOML document for ``data`` (sections of scalars, arrays, sub-tables and arrays of
+    tables, as :func:`load_config` reads them). Used to write tuned configurations."""
+    lines: list[str] = []
+
+    def table(prefix: str, tab: Mapping[str, Any], header: str | None) -> None:
+        plain = {k: v for k, v in tab.items() if not isinstance(v, Mapping)
+                 and not (isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v))}
+        if header is not None:
+            lines.append("")
+            lines.append(header)
+        for k, v in plain.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        for k, v in tab.items():
+            if k in plain:
+                continue
+            name = f"{prefix}.{k}" if prefix else k
+            if isinstance(v, Mapping):
+                table(name, v, f"[{name}]")
+            else:
+                for item in v:
+                    table(name, item, f"[[{name}]]")
+
+    table("", data, None)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def read_toml(path: str | os.PathLike) -> dict:
+    """The parsed TOML document at ``path`` (ConfigError if missing or invalid)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("config", str(path), "no such file")
+    try:
+        with p.open("rb") as fh:
+            return _tomllib().load(fh)
+    except _tomllib().TOMLDecodeError as exc:
+        raise ConfigError("config", str(path), f"not valid TOML: {exc}") from exc

@@ -86,6 +86,15 @@ class BlockTridiagonal:
         return out
 
 
+def apply(mat: BlockTridiagonal, x: Array, x_last: Array) -> tuple[Array, Array]:
+    """The product of the matrix with (x (N, 6), x_last (m,)), in the same layout."""
+    x_prev = jnp.concatenate([jnp.zeros_like(x[:1]), x[:-1]], axis=0)
+    x_next = jnp.concatenate([x[1:], x_last[None, :6]], axis=0)
+    lower = jnp.concatenate([jnp.zeros_like(mat.lower[:1]), mat.lower[1:]], axis=0)
+    out = matvec(lower, x_prev) + matvec(mat.diag, x) + matvec(mat.upper, x_next)
+    return out, mat.last_lower @ x[-1] + mat.last_diag @ x_last
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class BlockFactor:

@@ -9,6 +9,9 @@ from towjax.frames import tangent
 
 #: Status codes of a step.
 OK, NOT_CONVERGED, SLACK, NON_FINITE = 0, 1, 2, 3
+#: What each status code means.
+STATUS_TEXT = {OK: "ok", NOT_CONVERGED: "Newton did not converge", SLACK: "cable went slack",
+               NON_FINITE: "non-finite values"}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,7 +10,6 @@ Python entry point raises unless asked not to.
 import dataclasses
 import sys
 import time as _time
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +21,7 @@ from towjax.linalg import BlockFactor, factor
 from towjax.results import NON_FINITE, NOT_CONVERGED, OK, SLACK, Results  # noqa: F401
 from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
-from towjax.solver import NewtonOptions, newton_solve
+from towjax.solver import NewtonOptions, implicit_solve
 from towjax.steady import SteadyState
 from towjax.system import (
     Scales,
@@ -30,8 +29,8 @@ from towjax.system import (
     StepContext,
     TowSystem,
     node_positions,
+    step_equations,
     step_jacobian,
-    step_residual,
 )
 from towjax.validation import validate_inputs, validate_system
 
@@ -61,10 +60,9 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
     y_sc = scales.y()
     z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
     # Predictor: linear extrapolation with the carried rates.
-    res = newton_solve(lambda xy, xz: step_residual(xy, xz, system, scheme, ctx, scales),
-                       lambda xy, xz: step_jacobian(xy, xz, system, scheme, ctx, scales),
-                       (old.y + dt * old.ydot) / y_sc, (old.z + dt * old.zdot) / z_sc, options,
-                       factor, have_factor)
+    res = implicit_solve(*step_equations(scheme), (system, ctx, scales),
+                         (old.y + dt * old.ydot) / y_sc, (old.z + dt * old.zdot) / z_sc, options,
+                         factor, have_factor)
     y, z = res.y * y_sc, res.z * z_sc
     S_old, S_new = system.ship.velocity(old.time), ctx.ship_velocity
     ship_pos = old.ship_position + 0.5 * dt * (S_old + S_new)
@@ -83,8 +81,24 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
     return new, stats, res.factor
 
 
-@partial(jax.jit, static_argnames=("scheme", "n_out", "every", "progress"))
-def _run(system, state0, scales, dt, inputs, options, loop, scheme, n_out, every, progress):
+def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
+            options: NewtonOptions, loop, scheme: Scheme, n_out: int, every: int,
+            progress: bool = False, checkpoint: bool = False):
+    """The whole run as a traceable function (no Python checks): ``n_out`` outputs, one
+    every ``every`` steps of ``dt`` (s) from ``state0``.
+
+    This is what :func:`simulate` compiles, and what objectives differentiate: with
+    ``checkpoint=True`` every output interval is a ``jax.checkpoint`` segment (only the
+    carry at output times is stored by reverse mode; the steps are recomputed in the
+    backward pass), so the memory of ``jax.grad`` grows with ``n_out``, not with the
+    number of steps. Each Newton solve is differentiated implicitly
+    (:func:`towjax.solver.implicit_solve`).
+
+    Returns ``(states, stats, status, failure)``: the :class:`State` at each output
+    time (leading axis ``n_out``); per-step (iterations, residual, factorizations,
+    deflections) with shape (n_out, every, ...); the run's status code and the first
+    failure's data.
+    """
     def one(carry, k):
         old, fac, have_fac, status, fail, ctrl = carry
         if loop is None:
@@ -116,6 +130,8 @@ def _run(system, state0, scales, dt, inputs, options, loop, scheme, n_out, every
             jax.debug.callback(_progress_print, k + 1, n_out, carry[0].time)
         return carry, (carry[0], stats)
 
+    if checkpoint:
+        chunk = jax.checkpoint(chunk)
     fail0 = dict(time=jnp.zeros(()), residual=jnp.zeros(()), iterations=jnp.int32(0),
                  node=jnp.int32(0), tension=jnp.zeros(()))
     fac0 = jax.eval_shape(lambda: factor_of(system, scheme, scales, state0, dt, inputs))
@@ -128,6 +144,9 @@ def _run(system, state0, scales, dt, inputs, options, loop, scheme, n_out, every
     carry0 = (state0, fac0, jnp.bool_(False), jnp.int32(OK), fail0, ctrl0)
     (final, _, _, status, fail, _), (states, stats) = lax.scan(chunk, carry0, jnp.arange(n_out))
     return states, stats, status, fail
+
+
+_run = jax.jit(rollout, static_argnames=("scheme", "n_out", "every", "progress", "checkpoint"))
 
 
 def factor_of(system: TowSystem, scheme: Scheme, scales: Scales, old: State, dt: Array,

@@ -14,9 +14,11 @@ Two variants share one loop:
 
 import dataclasses
 from collections.abc import Callable
+from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array, lax
 
 from towjax import linalg
@@ -108,3 +110,72 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
           refresh0, hist0)
     y, z, _, _, res, fac, it, nfac, _, hist = lax.while_loop(cond, body, c0)
     return NewtonResult(y, z, it, nfac, res, (res <= options.tol) & jnp.isfinite(res), hist, fac)
+
+
+# ------------------------------------------------------------- implicit differentiation
+
+
+def _zero_tangent(x):
+    """A zero tangent of the right kind (float0 for integer and boolean values)."""
+    x = jnp.asarray(x)
+    if jnp.issubdtype(x.dtype, jnp.inexact):
+        return jnp.zeros_like(x)
+    return np.zeros(x.shape, dtype=jax.dtypes.float0)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _implicit(residual, jacobian, options, params, y_guess, z_guess, factor, have_factor):
+    return newton_solve(lambda y, z: residual(y, z, params),
+                        lambda y, z: jacobian(y, z, params),
+                        y_guess, z_guess, options, factor, have_factor)
+
+
+@_implicit.defjvp
+def _implicit_jvp(residual, jacobian, primals, tangents):
+    options, params, y_guess, z_guess, factor, have_factor = primals
+    out = _implicit(residual, jacobian, *primals)
+    y, z = out.y, out.z
+    # Implicit function theorem at the solution: J dx = -(dF/dparams) dparams. The
+    # guess, the factor and the options only steer the iteration: no tangent.
+    _, dF = jax.jvp(lambda p: residual(y, z, p), (params,), (tangents[1],))
+    mat = jacobian(y, z, params)
+    fac = linalg.factor(mat)  # at the solution, not the chord factor
+    # One flat right-hand side: custom_linear_solve transposes only an all-linear b
+    # (a block of dF can be a known zero, e.g. the cable rows for a vehicle parameter).
+    n = dF[0].size
+    split = lambda v: (v[:n].reshape(dF[0].shape), v[n:])  # noqa: E731
+    flat = lambda a, b: jnp.concatenate([a.ravel(), b])  # noqa: E731
+    dx = lax.custom_linear_solve(
+        lambda v: flat(*linalg.apply(mat, *split(v))), -flat(*dF),
+        solve=lambda _, b: flat(*linalg.solve(fac, *split(b))),
+        transpose_solve=lambda _, b: flat(*linalg.solve_transposed(fac, *split(b))))
+    dx = split(dx)
+    dy, dz = from_solver_layout(*dx)
+    t_out = jax.tree_util.tree_map(_zero_tangent, out)
+    return out, dataclasses.replace(t_out, y=dy, z=dz)
+
+
+def implicit_solve(residual: Callable, jacobian: Callable, params, y_guess: Array,
+                   z_guess: Array, options: NewtonOptions,
+                   factor: linalg.BlockFactor | None = None,
+                   have_factor: Array | bool = False) -> NewtonResult:
+    """:func:`newton_solve` of ``residual(y, z, params) = 0``, differentiable in ``params``.
+
+    The solve itself is not differentiated (no unrolled iterations): derivatives of
+    the solution come from the implicit function theorem, dx/dp = -J^{-1} dF/dp, with
+    J factored once at the solution by the same block solver; reverse mode uses
+    :func:`towjax.linalg.solve_transposed` (through ``lax.custom_linear_solve``).
+    Both ``jax.jvp``/``jacfwd`` and ``jax.grad``/``vjp`` work. Only ``y`` and ``z`` of
+    the result carry derivatives; the guess, ``factor`` and ``options`` have none.
+
+    Args:
+        residual: (y, z, params) -> (rhs, rhs_last), as :func:`towjax.system.step_residual`.
+        jacobian: (y, z, params) -> :class:`~towjax.linalg.BlockTridiagonal`.
+        params: a PyTree of everything the residual depends on (system, step context, ...).
+    """
+    if factor is None:  # a placeholder with the right shapes (never used unrefreshed)
+        factor = jax.eval_shape(lambda: linalg.factor(jacobian(y_guess, z_guess, params)))
+        factor = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), factor)
+        have_factor = False
+    return _implicit(residual, jacobian, options, params, y_guess, z_guess, factor,
+                     jnp.asarray(have_factor))

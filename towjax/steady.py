@@ -27,15 +27,14 @@ from towjax.errors import ConvergenceError, SlackCableError
 from towjax.frames import cable_frame
 from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
-from towjax.solver import NewtonOptions, newton_solve
+from towjax.solver import NewtonOptions, implicit_solve
 from towjax.system import (
     Scales,
     State,
     StepContext,
     TowSystem,
     node_positions,
-    step_jacobian,
-    step_residual,
+    step_equations,
 )
 from towjax.validation import validate_inputs, validate_system
 
@@ -122,10 +121,8 @@ def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, schem
     ctx = _context(system, scheme, guess, inputs)
     z_scale, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
 
-    res = newton_solve(
-        lambda xy, xz: step_residual(xy, xz, system, scheme, ctx, scales, steady=True),
-        lambda xy, xz: step_jacobian(xy, xz, system, scheme, ctx, scales, steady=True),
-        guess.y / scales.y(), guess.z / z_scale, options)
+    res = implicit_solve(*step_equations(scheme, steady=True), (system, ctx, scales),
+                         guess.y / scales.y(), guess.z / z_scale, options)
     y, z = res.y * scales.y(), res.z * z_scale
     state = dataclasses.replace(guess, y=y, z=z,
                                 positions=node_positions(system.cable, y, guess.ship_position))
@@ -208,3 +205,53 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
         raise SlackCableError(0.0, j, float(state.y[j, 0]))
     return SteadyState(state=state, scales=scales, newton_iterations=res.iterations,
                        newton_residual=res.residual)
+
+
+def steady_state_traced(system: TowSystem, inputs: Array | None = None, *,
+                        scheme: Scheme | None = None, options: NewtonOptions | None = None,
+                        passes: int = 1) -> tuple[SteadyState, Array]:
+    """:func:`steady_state` as a traceable function: for ``jit``, ``vmap`` and ``grad``.
+
+    The same steps (terminal equilibrium, RK4 shooting, Newton polish of the discrete
+    steady equations) without Python-side checks; ``passes`` (static) repeats shooting
+    and polish a fixed number of times, for currents that vary in space (1 is exact
+    for a current uniform in space). The polish is differentiated implicitly
+    (:func:`towjax.solver.implicit_solve`), so derivatives of the steady state with
+    respect to any parameter of ``system`` (cable drag, vehicle volume, wing geometry)
+    are those of the discrete solution (for currents that vary in space, at the
+    sampling positions of the last pass).
+
+    Returns ``(steady, ok)``: ``ok`` is False when the polish did not converge or a
+    tension is not positive (check it, e.g. with :func:`towjax.results` status codes
+    or ``jnp.where``; it is never raised from traced code).
+    """
+    scheme = BoxScheme() if scheme is None else scheme
+    options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
+               if options is None else options)
+    t0 = jnp.zeros(())
+    inputs = as_schedule(inputs).at(t0)
+    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
+    S = system.ship.velocity(t0)
+    body_pos = ship_pos
+    for _ in range(passes):
+        T0, vt0, vp0, z = system.terminal.steady_end(
+            S, system.current.velocity(body_pos, t0), inputs, system.water)
+        rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)
+        body_pos = ship_pos - rel[-1, 3:6]
+    nodes = rel[:, :3]
+    D = jax.vmap(cable_frame)(nodes[:, 1], nodes[:, 2])
+    vel = jnp.einsum("nij,i->nj", D, S)
+    y = jnp.concatenate([nodes[:, :1], vel, nodes[:, 1:3]], axis=1)
+    # The scales only condition Newton: no derivatives through them.
+    scales = Scales(tension_ref=lax.stop_gradient(jnp.max(nodes[:, 0])),
+                    speed_ref=lax.stop_gradient(jnp.maximum(jnp.linalg.norm(S), 1.0)))
+    state = State(time=t0, y=y, ydot=jnp.zeros_like(y), z=z, zdot=jnp.zeros_like(z),
+                  positions=node_positions(system.cable, y, ship_pos), ship_position=ship_pos)
+    # The guess only steers Newton (and, for currents varying in space, sets where they
+    # are sampled): no derivatives through the shooting.
+    state = lax.stop_gradient(state)
+    for _ in range(passes):
+        state, res = polish(system, state, scales, inputs, scheme, options)
+    ok = res.converged & (jnp.min(state.y[:, 0]) > 0.0) & (T0 > 0.0)
+    return SteadyState(state=state, scales=scales, newton_iterations=res.iterations,
+                       newton_residual=res.residual), ok

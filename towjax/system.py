@@ -231,6 +231,20 @@ def step_jacobian(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx
     return BlockTridiagonal(lower, diag, upper, last_lower, last_diag)
 
 
+def step_equations(scheme: Scheme, steady: bool = False):
+    """(residual, jacobian) of the step as functions of (x_y, x_z, (system, ctx, scales)):
+    the form :func:`towjax.solver.implicit_solve` differentiates."""
+    def residual(x_y, x_z, p):
+        system, ctx, scales = p
+        return step_residual(x_y, x_z, system, scheme, ctx, scales, steady)
+
+    def jacobian(x_y, x_z, p):
+        system, ctx, scales = p
+        return step_jacobian(x_y, x_z, system, scheme, ctx, scales, steady)
+
+    return residual, jacobian
+
+
 def to_solver_layout(y: Array, z: Array) -> tuple[Array, Array]:
     """Unknowns (N+1, 6), (n_b,) -> (N, 6) blocks for nodes N..1 and the last (6 + n_b,)."""
     return y[:0:-1], jnp.concatenate([y[0], z])

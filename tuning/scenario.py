@@ -1,0 +1,107 @@
+"""A closed-loop scenario to tune on: system, controller, commands, time stepping.
+
+:class:`Scenario` is the design studies' unit of work. It holds what stays fixed
+during a study (Python settings: time step, duration, metrics window) and the
+PyTrees a study changes (system, loop). :meth:`Scenario.trajectory` is traceable
+and differentiable; :meth:`Scenario.evaluate` is the Python-edge check with the
+same metrics as ``towjax paper`` (paper-exact controller, full outputs).
+"""
+
+import dataclasses
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from towjax import presets
+from towjax.errors import ConfigError
+from towjax.results import Results
+from towjax.schemes import BoxScheme, Scheme
+from towjax.solver import NewtonOptions
+from towjax.steady import SteadyState
+from towjax.system import TowSystem
+from towjax.trajectory import Trajectory, closed_loop_run
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A closed-loop run to evaluate designs on.
+
+    Attributes:
+        system: the towed system (a vehicle terminal).
+        loop: the :class:`~towjax.closed_loop.ControlLoop`.
+        inputs: trim deflections, rad (held until the controller is switched on).
+        dt, t_end, output_interval: s.
+        t_from: start of the metrics window, s (400 s in the paper).
+        scheme, options: time scheme and Newton options.
+    """
+
+    system: TowSystem
+    loop: Any
+    inputs: Any
+    dt: float = 0.1
+    t_end: float = 1500.0
+    output_interval: float = 1.0
+    t_from: float = 400.0
+    scheme: Scheme = dataclasses.field(default_factory=BoxScheme)
+    options: NewtonOptions = dataclasses.field(default_factory=NewtonOptions)
+
+    @classmethod
+    def paper(cls, n_segments: int = 50, t_end: float = 1500.0, mode: str = "smooth",
+              **kw) -> "Scenario":
+        """The paper's scenario (preset vehicle, sine depth command from 300 s)."""
+        loop = presets.paper_loop(presets.paper_controller(mode=mode))
+        return cls(system=presets.paper(n_segments), loop=loop,
+                   inputs=presets.paper_deflections(), t_end=t_end,
+                   t_from=min(400.0, t_end), **kw)
+
+    @classmethod
+    def from_config(cls, cfg, t_end: float | None = None) -> "Scenario":
+        """From a :class:`~towjax.config.RunConfig` with a ``[controller]``."""
+        from towjax.paper import metrics_window_start
+
+        if cfg.loop is None:
+            raise ConfigError("controller", None, "the configuration has no [controller] "
+                              '(type "fuzzy"): there is nothing to tune')
+        t_end = cfg.t_end if t_end is None else float(t_end)
+        t_from = metrics_window_start(cfg.loop, t_end)
+        if t_from is None:
+            raise ConfigError("simulation.t_end", t_end, "must reach the controller's switch-on "
+                              f"at controller.start_s = {cfg.loop.start_time:g} s")
+        return cls(system=cfg.system, loop=cfg.loop, inputs=jnp.asarray(cfg.inputs, dtype=float)
+                   if not hasattr(cfg.inputs, "at") else cfg.inputs, dt=cfg.dt, t_end=t_end,
+                   output_interval=cfg.output_interval, t_from=t_from, scheme=cfg.scheme,
+                   options=cfg.newton)
+
+    def with_controller_mode(self, mode: str) -> "Scenario":
+        """The same scenario with the fuzzy controller in ``mode`` ("exact"/"smooth")."""
+        params = dataclasses.replace(self.loop.params, mode=mode)
+        return dataclasses.replace(self, loop=dataclasses.replace(self.loop, params=params))
+
+    def trajectory(self, system: TowSystem | None = None, params: Any = None,
+                   initial: SteadyState | None = None, checkpoint: bool = True) -> Trajectory:
+        """The closed-loop run with ``system``/controller ``params`` in place of the
+        scenario's (traceable; the steady state is solved inside unless ``initial``)."""
+        system = self.system if system is None else system
+        loop = self.loop if params is None else dataclasses.replace(self.loop, params=params)
+        return closed_loop_run(system, loop, self.inputs, dt=self.dt, t_end=self.t_end,
+                               output_interval=self.output_interval, scheme=self.scheme,
+                               options=self.options, initial=initial, checkpoint=checkpoint)
+
+    def evaluate(self, system: TowSystem | None = None, params: Any = None,
+                 progress: bool = False) -> tuple[Results, np.ndarray, dict]:
+        """Full run at the Python edge (:func:`towjax.simulate`): results, commanded depth
+        and the metrics of ``towjax paper``'s summary (raises if a step fails)."""
+        from towjax.paper import commanded_depth, loop_limit_deg, paper_metrics
+        from towjax.simulation import simulate
+        from towjax.steady import steady_state
+
+        system = self.system if system is None else system
+        loop = self.loop if params is None else dataclasses.replace(self.loop, params=params)
+        ss = steady_state(system, scheme=self.scheme, inputs=self.inputs)
+        res = simulate(system, ss, dt=self.dt, t_end=self.t_end,
+                       output_interval=self.output_interval, scheme=self.scheme,
+                       options=self.options, inputs=self.inputs, loop=loop, progress=progress)
+        cmd = commanded_depth(loop, res.t)
+        return res, cmd, paper_metrics(res, cmd, limit_deg=loop_limit_deg(loop),
+                                       from_s=self.t_from)
