@@ -545,6 +545,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the paper's fuzzy controller (default) or the PID baseline")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)
+
+    from tuning.cli_tune import add_parser as add_tune_parser  # the design studies
+
+    add_tune_parser(sub)
     return parser
 
 

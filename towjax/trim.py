@@ -92,3 +92,36 @@ def trim(system: TowSystem, depth: float, pitch: float = 0.0,
     guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
     return solve_steady_targets(lambda d: (system, d), guess, jnp.array([depth, pitch]))
 
+
+
+def trim_traced(system: TowSystem, depth: Array, pitch: Array = 0.0, guess: Array | None = None,
+                iterations: int = 8) -> Array:
+    """:func:`trim` as a traceable, differentiable function: the deflections (rad) that hold
+    ``depth`` (m) at ``pitch`` (rad) in the discrete steady state of ``system``.
+
+    Newton (``iterations`` fixed steps, Jacobian by forward mode through
+    :func:`towjax.steady.steady_state_traced`) inside ``lax.custom_root``: derivatives
+    of the trim with respect to the system's parameters (a wing chord, say) come from
+    the implicit function theorem, not from the iterations. Check convergence at the
+    Python edge (e.g. with :func:`steady_outputs`) when it matters.
+    """
+    from towjax.steady import steady_state_traced
+
+    targets = jnp.stack([jnp.asarray(depth, dtype=float), jnp.asarray(pitch, dtype=float)])
+    guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
+
+    def outputs(d):
+        st = steady_state_traced(system, d)[0].state
+        body = system.terminal.body_position(st.z, st.positions[0])
+        return jnp.stack([body[2], st.z[7]]) - targets
+
+    def solve(f, d0):
+        def newton(_, d):
+            r, jac = f(d), jax.jacfwd(f)(d)
+            return d - jnp.linalg.solve(jac, r)
+        return jax.lax.fori_loop(0, iterations, newton, d0)
+
+    def tangent_solve(g, y):  # 2 x 2: materialise the linear map
+        return jnp.linalg.solve(jax.vmap(g)(jnp.eye(2)).T, y)
+
+    return jax.lax.custom_root(outputs, guess, solve, tangent_solve)

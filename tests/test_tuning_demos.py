@@ -1,0 +1,150 @@
+"""The design-study machinery of issue #5: leaf paths, TOML output, the differentiable
+trim, system identification and the ``towjax tune`` command (tiny settings)."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import tomllib
+
+from towjax import presets
+from towjax.cli import main
+from towjax.config import config_from_dict, dump_toml, read_toml
+from tuning import paths
+
+
+def test_paths_select_and_assign():
+    system = presets.paper(4)
+    names = ["terminal.fins[0].chord", "cable.Cdn", "terminal.tow_point"]
+    x = paths.select(system, names)
+    assert float(x["terminal.fins[0].chord"]) == 0.7 and float(x["cable.Cdn"]) == 1.5
+    new = paths.assign(system, {"terminal.fins[0].chord": 0.5, "cable.Cdn": 1.2})
+    assert float(new.terminal.fins[0].chord) == 0.5 and float(new.cable.Cdn) == 1.2
+    assert float(new.terminal.fins[1].chord) == 0.5 and float(system.terminal.fins[0].chord) == 0.7
+    tree = {"system": system, "controller": presets.paper_controller(mode="smooth")}
+    assert float(paths.select(tree, ["controller.depth.K_E"])["controller.depth.K_E"]) == 6.0
+    # jit-traceable: the objective's parameters are the dict's values
+    f = jax.jit(lambda c: paths.assign(system, {"terminal.fins[0].chord": c}).terminal.fins[0]
+                .area())
+    assert abs(float(f(0.5)) - 0.5 * 2.3) < 1e-12
+
+
+@pytest.mark.parametrize("path, message", [
+    ("terminal.fins[7].chord", "no item 7"), ("cable.colour", "no field 'colour'"),
+    ("cable.n_segments", "not a differentiable field"), ("cable..Cdn", "malformed"),
+])
+def test_paths_errors(path, message):
+    system = presets.paper(4)
+    with pytest.raises(ValueError, match=message):
+        paths.assign(system, {path: 1.0})
+
+
+def test_paths_shape_mismatch():
+    with pytest.raises(ValueError, match="shape"):
+        paths.assign(presets.paper(4), {"terminal.tow_point": 1.0})
+
+
+def test_dump_toml_round_trip(tmp_path):
+    data = read_toml("examples/paper.toml")
+    from tuning.cli_tune import _fin_tables
+
+    fins = _fin_tables(presets.paper_vehicle())
+    fins[0]["chord"] = 0.6
+    data["body"]["fin"] = fins
+    text = dump_toml(data)
+    assert tomllib.loads(text) == data
+    cfg = config_from_dict(tomllib.loads(text))
+    assert abs(float(cfg.system.terminal.fins[0].chord) - 0.6) < 1e-15
+
+
+@pytest.mark.slow
+def test_trim_traced_matches_trim_and_finite_differences():
+    """The implicit trim: same deflections as the Python trim; its derivative with
+    respect to the main-wing chord agrees with central differences of the trim."""
+    from towjax.trim import trim, trim_traced
+
+    system = presets.paper(10)
+
+    def f(c):
+        return trim_traced(paths.assign(system, {"terminal.fins[0].chord": c}), 253.6)
+
+    f_jit = jax.jit(f)
+    d_ref, _ = trim(system, 253.6)
+    np.testing.assert_allclose(np.asarray(f_jit(0.7)), np.asarray(d_ref), atol=1e-8)
+    grad = np.asarray(jax.jit(jax.jacrev(f))(0.7))
+    h = 1e-5
+    fd = (np.asarray(f_jit(0.7 + h)) - np.asarray(f_jit(0.7 - h))) / (2 * h)
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-10)
+    assert grad[0] < 0  # a larger wing needs less deflection for the same lift
+
+
+@pytest.mark.slow
+def test_system_identification_recovers_parameters_noise_free():
+    """Gauss-Newton through the simulator recovers Cdn and V from noise-free outputs."""
+    from tuning.system_id import ID_PATHS, Experiment, identify, outputs
+
+    exp = Experiment(n_segments=4, t_end=120.0, output_interval=2.0)
+    nominal = paths.select(presets.paper(4), ID_PATHS)
+    truth = {"cable.Cdn": nominal["cable.Cdn"] * 1.1,
+             "terminal.volume": nominal["terminal.volume"] * 0.99}
+    measured = jax.jit(lambda s: outputs(exp.run(s)))(paths.assign(presets.paper(4), truth))
+    est, _, res = identify(exp, measured, maxiter=12, progress=False)
+    for k in ID_PATHS:
+        assert abs(est[k] / float(truth[k]) - 1) < 1e-6, (k, est[k], float(truth[k]))
+
+
+@pytest.mark.slow
+def test_tune_cli_controller_demo(tmp_path):
+    """towjax tune on a tiny version of the paper scenario: files, keys, a valid TOML."""
+    out = tmp_path / "tune"
+    rc = main(["tune", "examples/paper.toml", "--out", str(out), "--segments", "4",
+               "--t-end", "330", "--maxiter", "1", "--no-progress"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    paper_keys = {"depth_rms_error_m", "depth_max_error_m", "pitch_max_abs_deg",
+                  "delta_main_corr_with_cmd", "time_at_deflection_limit_frac",
+                  "newton_max_iterations", "compile_s", "run_s"}
+    assert paper_keys <= set(summary["before"]) and paper_keys <= set(summary["after"])
+    assert summary["wall_s"] > 0 and len(summary["loss_history"]) >= 1
+    assert summary["loss_history"][-1] <= summary["loss_history"][0]
+    for name in ("tuned.toml", "loss_history.png", "before_after.png"):
+        assert (out / name).stat().st_size > 0
+    cfg = config_from_dict(read_toml(out / "tuned.toml"))
+    assert cfg.loop is not None and cfg.loop.params.mode == "exact"
+    np.testing.assert_allclose(float(cfg.loop.params.depth.K_E),
+                               summary["gains_after"]["depth_gains"][0], rtol=1e-12)
+
+
+def test_tune_cli_errors(tmp_path, capsys):
+    assert main(["tune", "examples/sphere_tow.toml", "--out", str(tmp_path)]) == 2
+    assert "controller" in capsys.readouterr().err
+    assert main(["tune", "examples/paper.toml", "--out", str(tmp_path), "--maxiter", "0"]) == 2
+    assert "--maxiter" in capsys.readouterr().err
+    assert main(["tune", "nonexistent.toml", "--out", str(tmp_path)]) == 2
+
+
+def test_metrics_against_numpy():
+    """towjax.metrics on a hand-made trajectory equals the numpy formulas."""
+    from towjax.metrics import depth_rms, metrics
+    from towjax.trajectory import Trajectory
+
+    t = jnp.arange(0.0, 11.0)
+    rng = np.random.default_rng(1)
+    depth = 250 + rng.standard_normal(11)
+    pitch = jnp.asarray(0.01 * rng.standard_normal(11))
+    traj = Trajectory(t=t, depth=jnp.asarray(depth), pitch=pitch,
+                      roll=jnp.zeros(11), depth_command=jnp.full(11, 250.0),
+                      pitch_command=jnp.zeros(11), deflections=jnp.zeros((11, 2)),
+                      step_deflections=jnp.zeros((10, 2)), dt=jnp.asarray(1.0),
+                      top_tension=jnp.linspace(1e3, 2e3, 11), bottom_tension=jnp.ones(11),
+                      body_position=jnp.zeros((11, 3)), status=jnp.int32(0),
+                      steady_ok=jnp.bool_(True), newton_iterations=jnp.ones(10, jnp.int32))
+    m = metrics(traj, t_from=4.0, limit=0.4, seabed_depth=300.0)
+    e = depth[4:] - 250
+    assert abs(float(m["depth_rms_error_m"]) - np.sqrt(np.mean(e**2))) < 1e-12
+    assert abs(float(m["depth_max_error_m"]) - np.max(np.abs(e))) < 1e-12
+    assert abs(float(depth_rms(traj, 4.0)) - np.sqrt(np.mean(e**2) + 1e-12)) < 1e-12
+    assert abs(float(m["min_seabed_clearance_m"]) - np.min(300 - depth)) < 1e-12
+    assert float(m["top_tension_max_N"]) == 2e3 and not bool(m["failed"])

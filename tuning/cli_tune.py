@@ -1,0 +1,211 @@
+"""``towjax tune CONFIG --out DIR``: the design demonstrations from the command line.
+
+- ``--demo controller`` (default): :mod:`tuning.controller_tuning`;
+- ``--demo codesign``: :mod:`tuning.codesign`;
+- ``--demo sysid``: :mod:`tuning.system_id` (the config is not used beyond N);
+- ``--robust``: :mod:`tuning.robust` (gains for the expected cost over random currents).
+
+Writes ``DIR/tuned.toml`` (the input configuration with the tuned values: ``towjax
+paper --config`` and ``towjax run`` accept it), ``DIR/loss_history.png``,
+``DIR/before_after.png`` and ``DIR/summary.json`` with ``before`` and ``after`` holding
+the metric keys of ``towjax paper``'s summary (paper-exact controller) and the wall time.
+"""
+
+import copy
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from towjax.config import config_from_dict, dump_toml, read_toml
+from towjax.errors import ConfigError
+
+
+def _info(message: str) -> None:
+    sys.stderr.write(f"towjax: {message}\n")
+    sys.stderr.flush()
+
+
+def _config_data(args) -> dict:
+    data = read_toml(args.config)
+    if args.segments is not None:
+        if args.segments < 2:
+            raise ConfigError("--segments", args.segments, "must be an integer >= 2")
+        data.setdefault("cable", {})["n_segments"] = int(args.segments)
+    if args.t_end is not None:
+        if not (math.isfinite(args.t_end) and args.t_end > 0):
+            raise ConfigError("--t-end", args.t_end, "must be a finite number > 0")
+        data.setdefault("simulation", {})["t_end"] = float(args.t_end)
+    return data
+
+
+def _plot_history(hist: np.ndarray, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.semilogy(np.arange(len(hist)), hist, "o-", ms=3)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("objective")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_before_after(runs: dict, path: Path, start_s: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for label, (res, cmd) in runs.items():
+        axes[0].plot(res.t, res.depth - cmd, lw=1.0, label=label)
+        axes[1].plot(res.t, res.extra["pitch_deg"], lw=1.0, label=label)
+        axes[2].plot(res.t, res.extra["delta_main_deg"], lw=1.0, label=f"δm {label}")
+        axes[2].plot(res.t, res.extra["delta_tail_deg"], lw=0.8, ls="--", label=f"δt {label}")
+    axes[0].set_ylabel("depth error h - h_d (m)")
+    axes[1].set_ylabel("pitch θ (deg)")
+    axes[2].set_ylabel("deflection (deg)")
+    for ax in axes:
+        ax.axvline(start_s, color="0.6", lw=0.8, ls=":")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1].set_xlabel("time t (s)  (paper-exact controller)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fin_tables(vehicle) -> list[dict]:
+    return [{"name": f.name, "chord": float(f.chord), "span": float(f.span),
+             "position": np.asarray(f.position, dtype=float).tolist(),
+             "orientation": f.orientation, "movable": bool(f.movable),
+             "thickness_ratio": float(f.thickness_ratio),
+             "lift_effectiveness": float(f.lift_effectiveness), "cd0": float(f.cd0),
+             "oswald": float(f.oswald), "stall_angle_deg": math.degrees(float(f.stall_angle))}
+            for f in vehicle.fins]
+
+
+def cmd_tune(args) -> int:
+    """Entry point of ``towjax tune`` (see the module docstring)."""
+    from tuning.controller_tuning import gains_for_config
+
+    out = Path(args.out)
+    if args.maxiter is not None and args.maxiter < 1:
+        raise ConfigError("--maxiter", args.maxiter, "must be an integer >= 1")
+    data = _config_data(args)
+    cfg = config_from_dict(data, source=args.config)
+    if args.robust:
+        from tuning.robust import run_robust_cli
+
+        return run_robust_cli(cfg, out, progress=not args.no_progress)
+    if args.demo == "sysid":
+        from tuning.system_id import Experiment, demo
+
+        n = cfg.system.cable.n_segments if args.segments is None else args.segments
+        t0 = time.perf_counter()
+        s = demo(out, experiment=Experiment(n_segments=n), maxiter=args.maxiter or 10,
+                 progress=not args.no_progress)
+        s["wall_s"] = time.perf_counter() - t0
+        (out / "summary.json").write_text(json.dumps(s, indent=2))
+        for k in s["parameters"]:
+            print(f"{k:18s} truth {s['truth'][k]:.6g}  estimate {s['estimate'][k]:.6g}  "
+                  f"error {100 * s['relative_error'][k]:+.3f} %")
+        return 0
+
+    from tuning.scenario import Scenario
+
+    t_start = time.perf_counter()
+    scenario = Scenario.from_config(cfg)
+    p0 = scenario.loop.params
+    if not hasattr(p0, "depth"):
+        raise ConfigError("controller.type", "pid", 'towjax tune tunes the fuzzy controller '
+                          '(controller.type = "fuzzy")')
+    mode = p0.mode
+    exact = scenario.with_controller_mode("exact")
+    _info(f"{args.demo} demonstration on {args.config}: N = {cfg.system.cable.n_segments}, "
+          f"t_end = {scenario.t_end:g} s, metrics from {scenario.t_from:g} s")
+    _info("before: paper-exact run with the configured gains")
+    res0, cmd0, before = exact.evaluate(progress=not args.no_progress)
+    tuned: dict[str, Any] = copy.deepcopy(data)
+    if args.demo == "controller":
+        from tuning.controller_tuning import apply_gains, tune_controller
+
+        _info("tuning the smooth controller's gains (L-BFGS, gradients through whole runs)")
+        tr = tune_controller(scenario, maxiter=args.maxiter or 15,
+                             progress=not args.no_progress)
+        params1 = apply_gains(exact.loop.params, tr.after)
+        final = exact
+        extra = {"gains_before": gains_for_config(tr.before),
+                 "gains_after": gains_for_config(tr.after), "tune_wall_s": tr.wall_s,
+                 "iterations": int(tr.result.history.n_iterations),
+                 "optimizer_message": tr.result.message}
+        tuned.setdefault("controller", {}).update(gains_for_config(tr.after))
+        hist = tr.loss_history
+    else:  # codesign
+        from tuning.codesign import codesign, designed
+
+        _info("co-design of gains and main wing (L-BFGS; trim solved inside the objective)")
+        cd = codesign(scenario, maxiter=args.maxiter or 20, progress=not args.no_progress)
+        final = designed(exact, cd.after)
+        params1 = final.loop.params
+        gains = {k[5:]: v for k, v in cd.after.items() if k.startswith("gain:")}
+        extra = {"area_before_m2": cd.area_before, "area_after_m2": cd.area_after,
+                 "main_wing_after": {"chord_m": cd.after["wing:terminal.fins[0].chord"],
+                                     "span_m": cd.after["wing:terminal.fins[0].span"]},
+                 "trim_after_deg": np.degrees(np.asarray(final.inputs)).tolist(),
+                 "gains_after": gains_for_config(gains), "tune_wall_s": cd.wall_s,
+                 "iterations": int(cd.result.history.n_iterations),
+                 "optimizer_message": cd.result.message}
+        tuned.setdefault("controller", {}).update(gains_for_config(gains))
+        tuned["body"] = {**tuned.get("body", {}), "fin": _fin_tables(final.system.terminal)}
+        d = np.degrees(np.asarray(final.inputs))
+        tuned["controls"] = {"delta_main_deg": float(d[0]), "delta_tail_deg": float(d[1])}
+        hist = cd.loss_history
+    _info("after: paper-exact run with the tuned values")
+    res1, cmd1, after = final.evaluate(params=params1, progress=not args.no_progress)
+    tuned.setdefault("controller", {})["mode"] = mode
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "tuned.toml").write_text(f"# towjax tune --demo {args.demo} of {args.config}\n"
+                                    + dump_toml(tuned))
+    _plot_history(hist, out / "loss_history.png", f"towjax tune: {args.demo}")
+    _plot_before_after({"before": (res0, cmd0), "after": (res1, cmd1)},
+                       out / "before_after.png", float(scenario.loop.start_time))
+    summary = {"demo": args.demo, "config": str(args.config), "before": before, "after": after,
+               "loss_history": [float(x) for x in hist], **extra,
+               "wall_s": time.perf_counter() - t_start}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    keys = ("depth_rms_error_m", "depth_max_error_m", "pitch_max_abs_deg",
+            "time_at_deflection_limit_frac")
+    print(f"{'metric':32s} {'before':>10s} {'after':>10s}")
+    for k in keys:
+        print(f"{k:32s} {before[k]:10.4g} {after[k]:10.4g}")
+    print(f"wrote {out}/tuned.toml, summary.json, loss_history.png, before_after.png")
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Register ``tune`` on the ``towjax`` CLI's subparsers."""
+    p = sub.add_parser("tune", help="tune controller gains / wing by gradients through runs",
+                       description="Gradient-based design on a closed-loop configuration: "
+                       "the controller-tuning (default), co-design or system-identification "
+                       "demonstration, or robust tuning over random currents (--robust).")
+    p.add_argument("config", metavar="CONFIG.toml")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--demo", choices=("controller", "codesign", "sysid"), default="controller")
+    p.add_argument("--robust", action="store_true",
+                   help="robust tuning over sampled currents (tuning.robust)")
+    p.add_argument("--maxiter", type=int, help="optimiser iterations (default per demo)")
+    p.add_argument("--segments", type=int, help="override cable.n_segments")
+    p.add_argument("--t-end", type=float, help="override simulation.t_end, s")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_tune)

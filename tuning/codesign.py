@@ -1,0 +1,131 @@
+"""Demonstration 2: co-design of the controller gains and the main wing.
+
+Minimise the main wing's planform area (chord x span) subject to the paper's
+tracking requirement (depth RMS error <= 0.5 m, |pitch| <= 1 deg over the
+metrics window, surfaces clear of their limits), tuning the six controller gains
+together with the main wing's chord and span. For every candidate wing the trim
+deflections that hold the commanded initial depth level are solved inside the
+objective (:func:`towjax.trim.trim_traced`, differentiated implicitly), then the
+closed-loop run starts from that wing's own steady state; the requirement enters
+as a quadratic penalty on the relative excess of each metric over its bound:
+
+    J = A / A0 + mu * sum_k max(m_k / bound_k - 1 + margin, 0)^2 + limit penalty.
+
+L-BFGS on log-variables; the smallest wing found is then checked with the
+paper-exact controller (:meth:`tuning.scenario.Scenario.evaluate`).
+"""
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from towjax import metrics
+from towjax.trajectory import closed_loop_run
+from towjax.trim import trim_traced
+from tuning import paths
+from tuning.controller_tuning import GAIN_PATHS
+from tuning.optimizers import lbfgs, print_progress
+from tuning.scenario import Scenario
+
+WING_PATHS = ("terminal.fins[0].chord", "terminal.fins[0].span")
+
+
+@dataclasses.dataclass(frozen=True)
+class Requirement:
+    """The paper's tracking requirement and the penalty settings."""
+
+    depth_rms: float = 0.5
+    pitch_max: float = math.radians(1.0)
+    margin: float = 0.05  # aim 5 % inside each bound
+    weight: float = 100.0
+    limit: float = math.radians(25.0)
+    limit_margin: float = math.radians(2.0)
+
+
+def wing_area(system) -> jax.Array:
+    """Planform area of the main wing (fins[0]), m^2."""
+    fin = system.terminal.fins[0]
+    return fin.chord * fin.span
+
+
+@dataclasses.dataclass(frozen=True)
+class CodesignResult:
+    before: dict
+    after: dict
+    trim_deg: list
+    area_before: float
+    area_after: float
+    loss_history: np.ndarray
+    result: object
+    wall_s: float
+
+
+def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
+             maxiter: int = 20, progress: bool = True,
+             gain_paths: Sequence[str] = GAIN_PATHS) -> CodesignResult:
+    """Tune gains and main-wing chord/span on ``scenario`` (controller in smooth mode)."""
+    req = Requirement() if requirement is None else requirement
+    sc = scenario.with_controller_mode("smooth")
+    params0, system0 = sc.loop.params, sc.system
+    depth0 = sc.loop.commands.at(jnp.zeros(()))[0]
+    area0 = wing_area(system0)
+    x0 = {**{"gain:" + k: v for k, v in paths.select(params0, gain_paths).items()},
+          **{"wing:" + k: v for k, v in paths.select(system0, WING_PATHS).items()}}
+    guess = jnp.asarray(sc.inputs)
+
+    def split(u):
+        x = {k: jnp.exp(v) for k, v in u.items()}
+        gains = {k[5:]: v for k, v in x.items() if k.startswith("gain:")}
+        wing = {k[5:]: v for k, v in x.items() if k.startswith("wing:")}
+        return paths.assign(params0, gains), paths.assign(system0, wing)
+
+    def run(u):
+        params, system = split(u)
+        trim = trim_traced(system, depth0, 0.0, guess)
+        loop = dataclasses.replace(sc.loop, params=params)
+        return closed_loop_run(system, loop, trim, dt=sc.dt, t_end=sc.t_end,
+                               output_interval=sc.output_interval, scheme=sc.scheme,
+                               options=sc.options), system, trim
+
+    def loss(u):
+        traj, system, _ = run(u)
+        w = metrics.window(traj, sc.t_from)
+        rms = metrics.depth_rms(traj, sc.t_from) / req.depth_rms
+        pitch = metrics.smooth_max_abs(traj.pitch / req.pitch_max, w, 50.0)
+        excess = (jnp.maximum(rms - 1.0 + req.margin, 0.0) ** 2
+                  + jnp.maximum(pitch - 1.0 + req.margin, 0.0) ** 2)
+        limit = metrics.limit_penalty(traj, req.limit, req.limit_margin, sc.t_from)
+        return wing_area(system) / area0 + req.weight * excess + 1e4 * limit
+
+    u0 = {k: jnp.log(v) for k, v in x0.items()}
+    t0 = time.perf_counter()
+    res = lbfgs(loss, u0, maxiter=maxiter, progress=print_progress if progress else None)
+    wall = time.perf_counter() - t0
+    _, system1 = split(res.params)
+    trim1 = jax.jit(lambda s: trim_traced(s, depth0, 0.0, guess))(system1)
+    hist = np.asarray(res.history.loss)
+    after = {k: float(np.exp(v)) for k, v in res.params.items()}
+    return CodesignResult(before={k: float(v) for k, v in x0.items()}, after=after,
+                          trim_deg=np.degrees(np.asarray(trim1)).tolist(),
+                          area_before=float(area0), area_after=float(wing_area(system1)),
+                          loss_history=hist[np.isfinite(hist)], result=res, wall_s=wall)
+
+
+def designed(scenario: Scenario, values: dict) -> Scenario:
+    """``scenario`` with the co-designed gains and wing ({"gain:..."/"wing:...": value})
+    written in, re-trimmed (Python edge: :func:`towjax.trim.trim`)."""
+    from towjax.trim import trim
+
+    gains = {k[5:]: v for k, v in values.items() if k.startswith("gain:")}
+    wing = {k[5:]: v for k, v in values.items() if k.startswith("wing:")}
+    system = paths.assign(scenario.system, wing)
+    params = paths.assign(scenario.loop.params, gains)
+    depth0 = float(scenario.loop.commands.at(jnp.zeros(()))[0])
+    d, _ = trim(system, depth0, 0.0, guess=jnp.asarray(scenario.inputs))
+    return dataclasses.replace(scenario, system=system, inputs=d,
+                               loop=dataclasses.replace(scenario.loop, params=params))
