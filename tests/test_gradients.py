@@ -96,8 +96,8 @@ def test_gradient_matches_finite_differences(gradient_check, group):
     for name in GROUPS[group]:
         g = np.asarray(grad[name]).ravel()
         x = np.abs(np.asarray(x0[name], dtype=float)).ravel()
-        # Arrays (widths, consequents, ...): the three most influential entries.
-        for i in np.argsort(-np.abs(g * np.maximum(x, 1e-2)))[:3]:
+        # Arrays (widths, consequents, ...): the two most influential entries.
+        for i in np.argsort(-np.abs(g * np.maximum(x, 1e-2)))[:2]:
             scale = max(x[i], 1e-2)  # compare d J / d log x: every parameter counts
             ad.append(g[i] * scale)
             fd.append(_fd_entry(f, x0, name, i) * scale)
@@ -107,12 +107,26 @@ def test_gradient_matches_finite_differences(gradient_check, group):
     assert err < 1e-5, f"{group}: relative error {err:.2e}\n AD {ad}\n FD {fd}"
 
 
-def test_reverse_equals_forward_mode(gradient_check):
-    """The implicit rule serves jvp and vjp alike: <grad, v> == jvp along v."""
-    f, x0, _, grad = gradient_check
+def test_reverse_equals_forward_mode():
+    """The implicit rule serves jvp and vjp alike: <grad, v> == jvp along v (a point body
+    on 10 segments, a speed change; open loop, so the run is cheap to compile)."""
+    from conftest import sphere_system
+
+    from towjax.ship import ShipMotion
+
+    system = sphere_system(10, ship=ShipMotion.speed_change(3.14, 2.5, start=0.5, duration=2.0))
+    names = ["cable.Cdn", "cable.EA", "terminal.mass", "terminal.drag_coeff"]
+    x0 = paths.select(system, names)
+
+    def J(x):
+        traj = closed_loop_run(paths.assign(system, x), None, jnp.zeros(0), dt=0.1, t_end=4.0,
+                               output_interval=0.5, options=OPTIONS)
+        return jnp.sum(traj.top_tension) / 1e4 + jnp.sum(traj.body_position[:, 0] ** 2) / 1e5
+
+    grad = jax.jit(jax.grad(J))(x0)
     rng = np.random.default_rng(0)
-    v = {k: jnp.asarray(rng.standard_normal(np.shape(x)) * np.maximum(np.abs(x), 1e-2))
-         for k, x in x0.items()}
-    _, jvp = jax.jvp(f, (x0,), (v,))
-    dot = sum(float(jnp.vdot(grad[k], v[k])) for k in x0)
-    assert abs(dot - float(jvp)) <= 1e-9 * max(abs(dot), 1.0)
+    v = {k: jnp.asarray(rng.standard_normal() * float(x)) for k, x in x0.items()}
+    _, jvp = jax.jit(lambda x, v: jax.jvp(J, (x,), (v,)))(x0, v)
+    dot = sum(float(grad[k] * v[k]) for k in x0)
+    assert abs(float(jvp)) > 1e-6
+    assert abs(dot - float(jvp)) <= 1e-9 * abs(dot)

@@ -39,7 +39,7 @@ class Trajectory:
     Attributes:
         t: (n+1,) output times, s (t[0] = start).
         depth: (n+1,) depth of the body origin, m (positive down).
-        pitch: (n+1,) pitch, rad; roll: (n+1,) roll, rad.
+        pitch: (n+1,) pitch, rad; roll: (n+1,) roll, rad (zero for a point body).
         depth_command: (n+1,) commanded depth, m; pitch_command: (n+1,) rad.
         deflections: (n+1, n_u) control deflections decided at the output times, rad.
         step_deflections: (n_steps, n_u) deflections applied over every step, rad.
@@ -125,12 +125,14 @@ def closed_loop_run(system: TowSystem, loop, inputs: Array, *, dt: float, t_end:
     u0 = sched.at(state0.time)
     step_u = stats[3].reshape(n_out * every, -1)
     u_out = cat(u0, stats[3][:, -1]) if loop is not None else jax.vmap(sched.at)(t)
+    # Attitude: a vehicle's Euler angles (z[6:9]); a point body has none.
+    pitch, roll = (z[:, 7], z[:, 6]) if z.shape[1] >= 9 else (0.0 * t, 0.0 * t)
     if loop is not None:
         cmd = jax.vmap(loop.commands.at)(t)
-    else:
-        cmd = jnp.stack([body[:, 2], z[:, 7]], axis=1)
+    else:  # open loop: nothing commanded; the "errors" are zero
+        cmd = jnp.stack([body[:, 2], pitch], axis=1)
     y = cat(state0.y, states.y)
-    return Trajectory(t=t, depth=body[:, 2], pitch=z[:, 7], roll=z[:, 6],
+    return Trajectory(t=t, depth=body[:, 2], pitch=pitch, roll=roll,
                       depth_command=cmd[:, 0], pitch_command=cmd[:, 1], deflections=u_out,
                       step_deflections=step_u, dt=jnp.asarray(dt), top_tension=y[:, -1, 0],
                       bottom_tension=y[:, 0, 0], body_position=body, status=status,

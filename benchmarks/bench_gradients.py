@@ -1,0 +1,111 @@
+"""Benchmark of gradients through whole runs (issue #5).
+
+For the full paper run (N = 50, 15,000 steps, smooth controller): forward time,
+gradient time (reverse mode, checkpointed scan, implicit differentiation of every
+Newton solve) and their ratio (target <= 4); the peak memory (resident set) of the
+gradient process (target <= 2 GB); and the cost of the same gradient by central
+finite differences for the six controller gains of the tuning demonstration
+(12 forward runs), as a ratio to the reverse-mode gradient. Each measurement
+runs in its own process (clean peak memory); times are the best of ``--repeat``
+calls after compilation.
+
+    python benchmarks/bench_gradients.py [--segments 50] [--t-end 1500] [--repeat 2]
+
+Prints a table and writes ``benchmarks/results/gradients.json``.
+"""
+
+import argparse
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def _measure(kind: str, segments: int, t_end: float, repeat: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    import towjax
+    from tuning import paths
+    from tuning.controller_tuning import GAIN_PATHS, Targets, tracking_objective
+    from tuning.scenario import Scenario
+
+    sc = Scenario.paper(segments, t_end=t_end, mode="smooth")
+    initial = towjax.steady_state(sc.system, inputs=sc.inputs)
+    params0 = sc.loop.params
+    x0 = paths.select(params0, GAIN_PATHS)
+
+    def loss(x):
+        traj = sc.trajectory(params=paths.assign(params0, x), initial=initial)
+        return tracking_objective(traj, Targets(), sc.t_from)
+
+    fn = jax.jit(loss) if kind == "forward" else jax.jit(jax.grad(loss))
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(x0))
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(x0))
+        times.append(time.perf_counter() - t0)
+    out = dict(kind=kind, seconds=min(times), first_call_s=first,
+               peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+               n_steps=int(round(t_end / sc.dt)), n_params=len(x0))
+    if kind == "gradient":
+        g = fn(x0)
+        out["grad"] = {k: float(jnp.asarray(v)) for k, v in g.items()}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--segments", type=int, default=50)
+    ap.add_argument("--t-end", type=float, default=1500.0)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--child", choices=("forward", "gradient"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(_measure(args.child, args.segments, args.t_end, args.repeat)))
+        return
+    rows = {}
+    for kind in ("forward", "gradient"):
+        cmd = [sys.executable, __file__, "--child", kind, "--segments", str(args.segments),
+               "--t-end", str(args.t_end), "--repeat", str(args.repeat)]
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        rows[kind] = json.loads(done.stdout.strip().splitlines()[-1])
+    fwd, grad = rows["forward"], rows["gradient"]
+    n = grad["n_params"]
+    fd_s = 2 * n * fwd["seconds"]
+    result = {
+        "segments": args.segments, "t_end_s": args.t_end, "steps": fwd["n_steps"],
+        "forward_s": fwd["seconds"], "gradient_s": grad["seconds"],
+        "ratio_gradient_forward": grad["seconds"] / fwd["seconds"],
+        "forward_compile_and_first_call_s": fwd["first_call_s"],
+        "gradient_compile_and_first_call_s": grad["first_call_s"],
+        "forward_peak_rss_mb": fwd["peak_rss_mb"], "gradient_peak_rss_mb": grad["peak_rss_mb"],
+        "n_params": n, "central_fd_s": fd_s, "ratio_fd_over_gradient": fd_s / grad["seconds"],
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
+    print(f"{'quantity':36s} {'value':>12s}")
+    for k, v in result.items():
+        if isinstance(v, float):
+            print(f"{k:36s} {v:12.3f}")
+        else:
+            print(f"{k:36s} {v!s:>12s}")
+    target = (result["ratio_gradient_forward"] <= 4.0, result["gradient_peak_rss_mb"] <= 2048)
+    print(f"targets: ratio <= 4: {'met' if target[0] else 'MISSED'}; "
+          f"gradient memory <= 2 GB: {'met' if target[1] else 'MISSED'}")
+    out = HERE / "results" / "gradients.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
