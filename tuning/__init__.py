@@ -7,11 +7,16 @@
 * :class:`Bounded` with :class:`Positive`, :class:`Interval`, :class:`Identity` maps
   bounded parameters to unconstrained ones; :func:`quadratic_penalty` gives soft bounds.
 
+Design studies on the simulator: :mod:`tuning.paths` (mark trainable leaves by path),
+:class:`Scenario`, :mod:`tuning.controller_tuning`, :mod:`tuning.codesign`,
+:mod:`tuning.system_id`, :mod:`tuning.robust` (``docs/design-studies.md``).
+
 See ``docs/tuning-optimizers.md``. Importing ``tuning`` imports ``towjax``, which enables
 float64 in JAX.
 """
 
 import towjax  # noqa: F401  (float64 and the XLA CPU options, before any JAX work)
+from tuning import paths  # noqa: E402  (select / assign trainable leaves by path)
 from tuning.bounds import Bounded, Identity, Interval, Positive, Transform, quadratic_penalty
 from tuning.least_squares import LeastSquaresResult, gauss_newton
 from tuning.optimizers import (
@@ -26,9 +31,12 @@ from tuning.optimizers import (
     lbfgs,
     print_progress,
 )
+from tuning.scenario import Scenario
 
 __all__ = [
     "REASONS",
+    "Scenario",
+    "paths",
     "AdamState",
     "Bounded",
     "History",
