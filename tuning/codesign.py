@@ -67,8 +67,12 @@ class CodesignResult:
 
 def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
              maxiter: int = 20, progress: bool = True,
-             gain_paths: Sequence[str] = GAIN_PATHS) -> CodesignResult:
-    """Tune gains and main-wing chord/span on ``scenario`` (controller in smooth mode)."""
+             gain_paths: Sequence[str] = GAIN_PATHS, retrim: bool = True) -> CodesignResult:
+    """Tune gains and main-wing chord/span on ``scenario`` (controller in smooth mode).
+
+    ``retrim=False`` holds the scenario's trim deflections for every wing instead of
+    re-trimming inside the objective (cheaper to compile; the controller then has to
+    absorb the changed steady lift, which favours larger wings)."""
     req = Requirement() if requirement is None else requirement
     sc = scenario.with_controller_mode("smooth")
     params0, system0 = sc.loop.params, sc.system
@@ -86,7 +90,7 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
 
     def run(u):
         params, system = split(u)
-        trim = trim_traced(system, depth0, 0.0, guess)
+        trim = trim_traced(system, depth0, 0.0, guess) if retrim else guess
         loop = dataclasses.replace(sc.loop, params=params)
         return closed_loop_run(system, loop, trim, dt=sc.dt, t_end=sc.t_end,
                                output_interval=sc.output_interval, scheme=sc.scheme,
@@ -107,7 +111,7 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
     res = lbfgs(loss, u0, maxiter=maxiter, progress=print_progress if progress else None)
     wall = time.perf_counter() - t0
     _, system1 = split(res.params)
-    trim1 = jax.jit(lambda s: trim_traced(s, depth0, 0.0, guess))(system1)
+    trim1 = jax.jit(lambda s: trim_traced(s, depth0, 0.0, guess))(system1) if retrim else guess
     hist = np.asarray(res.history.loss)
     after = {k: float(np.exp(v)) for k, v in res.params.items()}
     return CodesignResult(before={k: float(v) for k, v in x0.items()}, after=after,
@@ -116,9 +120,10 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
                           loss_history=hist[np.isfinite(hist)], result=res, wall_s=wall)
 
 
-def designed(scenario: Scenario, values: dict) -> Scenario:
+def designed(scenario: Scenario, values: dict, retrim: bool = True) -> Scenario:
     """``scenario`` with the co-designed gains and wing ({"gain:..."/"wing:...": value})
-    written in, re-trimmed (Python edge: :func:`towjax.trim.trim`)."""
+    written in, re-trimmed (Python edge: :func:`towjax.trim.trim`) unless ``retrim`` is
+    False."""
     from towjax.trim import trim
 
     gains = {k[5:]: v for k, v in values.items() if k.startswith("gain:")}
@@ -126,6 +131,7 @@ def designed(scenario: Scenario, values: dict) -> Scenario:
     system = paths.assign(scenario.system, wing)
     params = paths.assign(scenario.loop.params, gains)
     depth0 = float(scenario.loop.commands.at(jnp.zeros(()))[0])
-    d, _ = trim(system, depth0, 0.0, guess=jnp.asarray(scenario.inputs))
+    d = (trim(system, depth0, 0.0, guess=jnp.asarray(scenario.inputs))[0] if retrim
+         else scenario.inputs)
     return dataclasses.replace(scenario, system=system, inputs=d,
                                loop=dataclasses.replace(scenario.loop, params=params))
