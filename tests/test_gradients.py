@@ -104,6 +104,7 @@ def test_gradient_matches_finite_differences(gradient_check, group):
     ad, fd = np.array(ad), np.array(fd)
     assert np.linalg.norm(ad) > 1e-8 * abs(value), f"{group}: gradient is zero"
     err = np.linalg.norm(ad - fd) / np.linalg.norm(ad)
+    print(f"gradient check {group}: {ad.size} entries, relative error {err:.2e}")
     assert err < 1e-5, f"{group}: relative error {err:.2e}\n AD {ad}\n FD {fd}"
 
 
