@@ -173,6 +173,11 @@ def cmd_tune(args) -> int:
         hist = cd.loss_history
     _info("after: paper-exact run with the tuned values")
     res1, cmd1, after = final.evaluate(params=params1, progress=not args.no_progress)
+    if args.demo == "controller":  # the tuned (smooth) controller itself, before and after
+        smooth = scenario.with_controller_mode("smooth")
+        extra["before_smooth"] = smooth.evaluate(progress=False)[2]
+        extra["after_smooth"] = smooth.evaluate(
+            params=apply_gains(smooth.loop.params, tr.after), progress=False)[2]
     tuned.setdefault("controller", {})["mode"] = mode
     out.mkdir(parents=True, exist_ok=True)
     (out / "tuned.toml").write_text(f"# towjax tune --demo {args.demo} of {args.config}\n"
