@@ -22,8 +22,20 @@ NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 CELL_TIMEOUT_S = 600
 
 
+#: Notebooks whose quick mode still compiles whole-run gradients or batches (minutes on
+#: 2 cores): marked slow, so the default suite stays within its budget; ``.ci/run``
+#: executes them in its second step (``-m slow``).
+SLOW_NOTEBOOKS = {"03_gain_tuning.ipynb", "04_wing_codesign.ipynb",
+                  "05_monte_carlo_currents.ipynb"}
+
+
 def _ids(paths):
     return [p.name for p in paths]
+
+
+def _runs(paths):
+    return [pytest.param(p, id=p.name, marks=[pytest.mark.slow] if p.name in SLOW_NOTEBOOKS
+                         else []) for p in paths]
 
 
 def _jax_cache(request) -> str | None:
@@ -35,7 +47,7 @@ def _jax_cache(request) -> str | None:
 
 
 @pytest.mark.notebook
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+@pytest.mark.parametrize("path", _runs(NOTEBOOKS))
 def test_notebook_runs_in_quick_mode(path, tmp_path, request):
     import nbformat
     from nbclient import NotebookClient
