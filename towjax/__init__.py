@@ -12,7 +12,7 @@ from towjax import _xla  # noqa: F401  (sets XLA CPU options before the backend 
 
 jax.config.update("jax_enable_x64", True)
 
-from towjax import presets  # noqa: E402
+from towjax import montecarlo, presets  # noqa: E402  (towjax.montecarlo(...) is callable)
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
 from towjax.currents import (  # noqa: E402
@@ -61,6 +61,7 @@ __all__ = [
     "Fin",
     "Schedule",
     "Vehicle",
+    "montecarlo",
     "presets",
     "ConfigError",
     "ConvergenceError",

@@ -19,7 +19,8 @@ import numpy as np
 
 from towjax.postprocess import horizontal_distance, steady_shape, steady_summary
 
-__all__ = ["plot_cable_snapshots", "plot_steady_shape", "plot_time_histories", "save_figure"]
+__all__ = ["plot_cable_snapshots", "plot_fan_chart", "plot_metric_histograms",
+           "plot_steady_shape", "plot_time_histories", "save_figure"]
 
 
 def _pyplot():
@@ -169,6 +170,104 @@ def plot_steady_shape(steady_state: Any, system: Any, fig: Any = None):
     ax_tension.set_ylabel("tension (kN)")
     for ax in (ax_shape, ax_tension):
         ax.grid(True, alpha=0.3)
+    return fig
+
+
+def plot_fan_chart(t: Any, values: Any, command: Any = None, *,
+                   bands: Sequence[tuple[float, float]] = ((5.0, 95.0), (25.0, 75.0)),
+                   ylabel: str = "depth (m)", invert: bool = True, title: str | None = None,
+                   ax: Any = None):
+    """A fan chart of many runs: percentile bands and the median of ``values`` over the
+    runs at every time, with an optional command.
+
+    Args:
+        t: (n_t,) times, s.
+        values: (n, n_t) one row per run (e.g. the depth of every successful Monte Carlo
+            scenario, m); rows with non-finite values are left out.
+        command: (n_t,) or (n, n_t) commanded values (the median over the runs is drawn).
+        bands: (low, high) percentile pairs, widest first.
+        invert: draw the axis increasing downward (depth).
+        ax: axes to draw on (default: a new figure).
+
+    Returns:
+        The figure.
+    """
+    plt = _pyplot()
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
+    t = np.asarray(t, dtype=float)
+    v = np.atleast_2d(np.asarray(values, dtype=float))
+    v = v[np.all(np.isfinite(v), axis=1)]
+    for k, (lo, hi) in enumerate(bands):
+        if v.shape[0]:
+            ax.fill_between(t, np.percentile(v, lo, axis=0), np.percentile(v, hi, axis=0),
+                            color="C0", alpha=0.18 + 0.17 * k, lw=0,
+                            label=f"p{lo:g}-p{hi:g}")
+    if v.shape[0]:
+        ax.plot(t, np.median(v, axis=0), color="C0", lw=1.4, label="median")
+    if command is not None:
+        c = np.asarray(command, dtype=float)
+        c = np.median(c, axis=0) if c.ndim == 2 else c
+        ax.plot(t, c, color="k", lw=1.0, ls="--", label="command")
+    if invert:
+        _depth_axis(ax)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title or f"{v.shape[0]} runs", fontsize="medium")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
+    return ax.figure
+
+
+def plot_metric_histograms(metrics: Any, names: Sequence[str] | None = None, *,
+                           labels: Sequence[str] | None = None, bins: int = 30,
+                           title: str | None = None, fig: Any = None):
+    """Histograms of per-run metrics (one panel per metric, non-finite values left out).
+
+    Args:
+        metrics: ``{name: (n,) values}``, or a sequence of such mappings drawn overlaid
+            (e.g. held-out metrics before and after tuning) with ``labels``.
+        names: the metrics to draw (default: every key of the first mapping).
+        bins: bins per panel (shared by the overlaid groups).
+        fig: an empty figure to draw on (default: a new one).
+
+    Returns:
+        The figure; dashed lines mark the 5th, 50th and 95th percentiles.
+    """
+    plt = _pyplot()
+    groups = [metrics] if hasattr(metrics, "keys") else list(metrics)
+    names = list(groups[0]) if names is None else list(names)
+    labels = [None] * len(groups) if labels is None else list(labels)
+    cols = min(3, max(len(names), 1))
+    rows = -(-len(names) // cols)
+    if fig is None:
+        fig = plt.figure(figsize=(4.2 * cols, 3.0 * rows + 0.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for ax, name in zip(axes, names, strict=False):
+        data = [np.asarray(g[name], dtype=float) for g in groups]
+        data = [d[np.isfinite(d)] for d in data]
+        finite = [d for d in data if d.size]
+        if not finite:
+            ax.set_title(f"{name} (no data)", fontsize="small")
+            continue
+        lo = min(float(d.min()) for d in finite)
+        hi = max(float(d.max()) for d in finite)
+        edges = np.linspace(lo, hi if hi > lo else lo + 1.0, bins + 1)
+        for k, (d, label) in enumerate(zip(data, labels, strict=True)):
+            if not d.size:
+                continue
+            ax.hist(d, bins=edges, color=f"C{k}", alpha=0.55 if len(groups) > 1 else 0.8,
+                    label=label)
+            for q in (5, 50, 95):
+                ax.axvline(np.percentile(d, q), color=f"C{k}", ls="--", lw=0.8)
+        ax.set_title(name, fontsize="small")
+        ax.grid(True, alpha=0.3)
+        if any(lbl is not None for lbl in labels):
+            ax.legend(fontsize="x-small")
+    for ax in axes[len(names):]:
+        ax.set_visible(False)
+    if title:
+        fig.suptitle(title, fontsize="medium")
     return fig
 
 

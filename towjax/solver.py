@@ -37,12 +37,24 @@ class NewtonOptions:
             flagged and reported.
         reuse_jacobian: chord Newton with a carried factorisation (static).
         refresh_ratio: refactor when |r_new| > refresh_ratio |r_old|.
+        batch_axis: name of the enclosing ``jax.vmap`` axis when solves are batched
+            (static; None, the default: not batched). Under ``vmap`` the ``lax.cond``
+            that refreshes the factor becomes a ``select``: every member would form and
+            factor the Jacobian at every iteration. With the axis named, the chord
+            iterations run in an inner loop without the Jacobian in its body, and the
+            Jacobian is formed between those loops, once for the batch, only when some
+            still-iterating member needs a refresh (the decision is reduced over the
+            batch with ``lax.psum``, so the ``cond`` stays a branch); each member takes
+            the new factor only if it asked for it itself, so every member's iterates
+            are those of its unbatched solve. Valid only inside
+            ``vmap(..., axis_name=batch_axis)`` (see :mod:`towjax.montecarlo`).
     """
 
     tol: float = 1e-9
     max_iterations: int = dataclasses.field(default=12, metadata=dict(static=True))
     reuse_jacobian: bool = dataclasses.field(default=True, metadata=dict(static=True))
     refresh_ratio: float = 0.2
+    batch_axis: str | None = dataclasses.field(default=None, metadata=dict(static=True))
 
 
 @jax.tree_util.register_dataclass
@@ -84,32 +96,70 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
         have_factor = False
     refresh0 = jnp.logical_not(jnp.asarray(have_factor)) | (not options.reuse_jacobian)
 
-    def cond(c):
-        it, res = c[6], c[4]
-        return (res > options.tol) & (it < options.max_iterations) & jnp.isfinite(res)
+    c0 = (y_guess, z_guess, rhs, rhs_last, res0, jnp.int32(0), jnp.int32(0), refresh0, hist0)
+    if options.batch_axis is not None:
+        (y, z, _, _, res, it, nfac, _, hist), fac = _batched_loop(residual, jacobian, options,
+                                                                   c0, factor)
+    else:
+        def body(c):
+            s, fac = c
+            fac = lax.cond(s[7], lambda: linalg.factor(jacobian(s[0], s[1])), lambda: fac)
+            return _update(residual, options, s, fac), fac
 
-    def body(c):
-        y, z, rhs, rhs_last, res, fac, it, nfac, refresh, hist = c
-        fac = lax.cond(refresh, lambda: linalg.factor(jacobian(y, z)), lambda: fac)
-        dx, dx_last = linalg.solve(fac, rhs, rhs_last)
-        dy, dz = from_solver_layout(dx, dx_last)
-        y1, z1 = y - dy, z - dz
-        rhs1, rhs_last1 = residual(y1, z1)
-        res1 = _norm(rhs1, rhs_last1)
-        # A stale factor that makes things worse: reject the iterate, refactor.
-        reject = ~refresh & ~(res1 < res)
-        pick = lambda a, b: jnp.where(reject, a, b)  # noqa: E731
-        y, z, rhs, rhs_last, res_new = (pick(y, y1), pick(z, z1), pick(rhs, rhs1),
-                                        pick(rhs_last, rhs_last1), pick(res, res1))
-        refresh_next = reject | (res_new > options.refresh_ratio * res) | (
-            not options.reuse_jacobian)
-        return (y, z, rhs, rhs_last, res_new, fac, it + 1, nfac + refresh.astype(jnp.int32),
-                refresh_next, jnp.where(jnp.arange(hist.shape[0]) == it + 1, res_new, hist))
-
-    c0 = (y_guess, z_guess, rhs, rhs_last, res0, factor, jnp.int32(0), jnp.int32(0),
-          refresh0, hist0)
-    y, z, _, _, res, fac, it, nfac, _, hist = lax.while_loop(cond, body, c0)
+        (y, z, _, _, res, it, nfac, _, hist), fac = lax.while_loop(
+            lambda c: _active(options, c[0]), body, (c0, factor))
     return NewtonResult(y, z, it, nfac, res, (res <= options.tol) & jnp.isfinite(res), hist, fac)
+
+
+def _active(options: NewtonOptions, s) -> Array:
+    """The loop state ``s`` still iterates: not converged, under the cap, finite."""
+    res, it = s[4], s[5]
+    return (res > options.tol) & (it < options.max_iterations) & jnp.isfinite(res)
+
+
+def _update(residual: Callable, options: NewtonOptions, s, fac: linalg.BlockFactor):
+    """One Newton update of the loop state ``s`` = (y, z, rhs, rhs_last, res, it, nfac,
+    refresh, hist) with the factor ``fac``; ``refresh`` says that ``fac`` was formed at
+    this iterate (else it is a carried, chord factor)."""
+    y, z, rhs, rhs_last, res, it, nfac, refresh, hist = s
+    dx, dx_last = linalg.solve(fac, rhs, rhs_last)
+    dy, dz = from_solver_layout(dx, dx_last)
+    y1, z1 = y - dy, z - dz
+    rhs1, rhs_last1 = residual(y1, z1)
+    res1 = _norm(rhs1, rhs_last1)
+    # A stale factor that makes things worse: reject the iterate, refactor.
+    reject = ~refresh & ~(res1 < res)
+    pick = lambda a, b: jnp.where(reject, a, b)  # noqa: E731
+    y, z, rhs, rhs_last, res_new = (pick(y, y1), pick(z, z1), pick(rhs, rhs1),
+                                    pick(rhs_last, rhs_last1), pick(res, res1))
+    refresh_next = reject | (res_new > options.refresh_ratio * res) | (
+        not options.reuse_jacobian)
+    return (y, z, rhs, rhs_last, res_new, it + 1, nfac + refresh.astype(jnp.int32),
+            refresh_next, jnp.where(jnp.arange(hist.shape[0]) == it + 1, res_new, hist))
+
+
+def _batched_loop(residual: Callable, jacobian: Callable, options: NewtonOptions, s0,
+                  factor: linalg.BlockFactor):
+    """The Newton loop of one member of a ``vmap`` over ``options.batch_axis``: the same
+    updates as the unbatched loop, with the Jacobian out of the updates' loop body."""
+    def episode(c):
+        s, fac = c
+        # The members due for a refresh get a new factor (one Jacobian for the batch) ...
+        need = _active(options, s) & s[7]
+        wanted = lax.psum(need.astype(jnp.int32), options.batch_axis) > 0
+        new = lax.cond(wanted, lambda: linalg.factor(jacobian(s[0], s[1])), lambda: fac)
+        fac = jax.tree_util.tree_map(lambda a, b: jnp.where(need, a, b), new, fac)
+
+        # ... then updates with it until converged or the next refresh is due.
+        def more(sf):
+            return _active(options, sf[0]) & (~sf[0][7] | sf[1])
+
+        s, _ = lax.while_loop(more, lambda sf: (_update(residual, options, sf[0], fac),
+                                                    jnp.zeros_like(sf[1])),
+                              (s, need))
+        return s, fac
+
+    return lax.while_loop(lambda c: _active(options, c[0]), episode, (s0, factor))
 
 
 # ------------------------------------------------------------- implicit differentiation

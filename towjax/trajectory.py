@@ -86,7 +86,7 @@ def _counts(dt: float, t_end: float, output_interval: float) -> tuple[int, int]:
 def closed_loop_run(system: TowSystem, loop, inputs: Array, *, dt: float, t_end: float,
                     output_interval: float = 1.0, scheme: Scheme | None = None,
                     options: NewtonOptions | None = None, initial: SteadyState | None = None,
-                    checkpoint: bool = True) -> Trajectory:
+                    checkpoint: bool = True, steady_passes: int = 1) -> Trajectory:
     """Steady state at ``inputs`` and the closed-loop run to ``t_end`` (traceable).
 
     Args:
@@ -100,12 +100,16 @@ def closed_loop_run(system: TowSystem, loop, inputs: Array, *, dt: float, t_end:
             steady state moves with the parameters).
         checkpoint: checkpoint the scan once per output interval (bounded memory
             under ``jax.grad``; costs one extra forward pass in the backward sweep).
+        steady_passes: shooting/polish passes of the steady state (static; ``passes``
+            of :func:`~towjax.steady.steady_state_traced`): 1 is exact for a current
+            uniform in space, more for currents that vary with depth.
     """
     n_out, every = _counts(dt, t_end, output_interval)
     scheme = BoxScheme() if scheme is None else scheme
     options = NewtonOptions() if options is None else options
     if initial is None:
-        initial, steady_ok = steady_state_traced(system, inputs, scheme=scheme)
+        initial, steady_ok = steady_state_traced(system, inputs, scheme=scheme,
+                                                 passes=steady_passes)
     else:
         steady_ok = jnp.bool_(True)
     sched = as_schedule(inputs)

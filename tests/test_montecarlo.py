@@ -1,0 +1,271 @@
+"""Monte Carlo over scenarios (issue #6, items 3, 4 and 6).
+
+One tiny configuration (the paper vehicle on N = 8 segments, 20 s with the
+paper-exact controller on from t = 0, random currents) is run once as a batch of
+three scenarios in chunks of two (the second chunk padded), with scenario 1 given an
+absurd current so that it fails. Against that batch: the same scenarios one by one,
+unbatched (``vmap`` == Python loop to 1e-12), the same call again (same key -> same
+result), a subprocess with two forced host devices (sharded == unsharded), NumPy
+statistics, and the CLI (same settings, so the compiled batch is reused). The
+subprocess (a ``slow`` test) starts first and compiles while this process does.
+"""
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+from towjax import montecarlo as mc
+from towjax.cli import main
+from towjax.config import load_config
+from towjax.errors import ConfigError
+
+N_SCEN = 3
+ABSURD = 12.0  # m/s of current along the tow: the flow past the vehicle reverses
+
+CONFIG = """
+[cable]
+length = 600.0
+diameter = 0.015
+mass_per_length = 2.5
+EA = 1.0e7
+Cdn = 1.5
+Cdt = 0.01
+n_segments = 8
+
+[body]
+type = "vehicle"
+preset = "paper"
+
+[ship]
+speed = 3.14
+
+[controls]
+delta_main_deg = 7.0
+delta_tail_deg = 0.4
+
+[controller]
+type = "fuzzy"
+mode = "exact"
+start_s = 0.0
+
+[command]
+type = "sine"
+h0 = 252.0
+amplitude_m = 2.0
+period_s = 20.0
+start_s = 0.0
+
+[simulation]
+dt = 0.1
+t_end = 20.0
+output_interval = 1.0
+
+[output]
+plots = true
+"""
+
+SUBPROCESS = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    import jax
+    import towjax
+    from towjax import montecarlo as mc
+    from towjax.config import load_config
+    cfg = load_config(sys.argv[1])
+    samples = dict(np.load(sys.argv[2]))
+    dist = mc.distribution_for_config(cfg)[0]
+    res = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, distribution=dist,
+                        samples=samples, dt=0.1, t_end=20.0, t_from=0.0, seabed_depth=300.0,
+                        limit=float(np.radians(25.0)), chunk=2, series=True)
+    np.savez(sys.argv[3], status=res.status, failed=res.failed, depth=res.series["depth"],
+             **{"m_" + k: v for k, v in res.metrics.items()})
+    import os
+    print(json.dumps({"devices": len(jax.devices()), "n_devices": res.info["n_devices"],
+                      "flags": os.environ.get("XLA_FLAGS", "")}))
+""").replace("N_SCEN", str(N_SCEN))
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mc")
+    (d / "tiny.toml").write_text(CONFIG)
+    return d
+
+
+@pytest.fixture(scope="module")
+def cfg(files):
+    return load_config(files / "tiny.toml")
+
+
+@pytest.fixture(scope="module")
+def setup(cfg):
+    dist, passes, _ = mc.distribution_for_config(cfg)
+    thetas, _ = mc.draw(dist, 0, N_SCEN)
+    speed = thetas["current.mean_speed_m_s"].copy()
+    direction = thetas["current.mean_direction_rad"].copy()
+    speed[1], direction[1] = ABSURD, 0.0
+    samples = {"current.mean_speed_m_s": speed, "current.mean_direction_rad": direction}
+    # What `towjax montecarlo tiny.toml --n 3 --chunk 2 --seabed-depth 300` runs.
+    kw = dict(distribution=dist, dt=0.1, t_end=20.0, t_from=0.0, seabed_depth=300.0,
+              limit=math.radians(25.0), chunk=2, series=True, steady_passes=passes,
+              scheme=cfg.scheme, options=cfg.newton)
+    return dist, samples, kw
+
+
+@pytest.fixture(scope="module")
+def sharded_proc(files, setup):
+    """The sharded run in a subprocess with two host devices, started early."""
+    np.savez(files / "samples.npz", **setup[1])
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    proc = subprocess.Popen([sys.executable, "-c", SUBPROCESS, str(files / "tiny.toml"),
+                             str(files / "samples.npz"), str(files / "sharded.npz")],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    yield proc
+    if proc.poll() is None:
+        proc.kill()
+
+
+@pytest.fixture(scope="module")
+def batch(request, cfg, setup):
+    if any(item.name == "test_sharded_equals_unsharded" for item in request.session.items):
+        request.getfixturevalue("sharded_proc")  # started first: it compiles meanwhile
+    _, samples, kw = setup
+    return mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, samples=samples,
+                         **kw)
+
+
+def _close(a, b, what):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert np.array_equal(np.isnan(a), np.isnan(b)), what
+    m = ~np.isnan(a)
+    err = np.abs(a[m] - b[m])
+    assert np.all(err <= 1e-12 * (1.0 + np.abs(b[m]))), (what, err.max(initial=0.0))
+
+
+def _si(name, v):
+    return np.radians(v) if name.endswith("_deg") else v
+
+
+def test_failed_scenario_is_reported_and_the_others_run(batch):
+    assert batch.failed.tolist() == [False, True, False]
+    assert batch.status[1] != 0 or not batch.steady_ok[1]
+    assert all(np.isnan(v[1]) for v in batch.metrics.values())
+    assert all(np.isfinite(v[[0, 2]]).all() for v in batch.metrics.values())
+    s = batch.summary()
+    assert (s["n"], s["n_ok"], s["n_failed"], s["failed_indices"]) == (3, 2, 1, [1])
+    assert sum(s["failures"].values()) == 1
+    assert "1 failed" in mc.summary_table(s)
+    assert batch.info["chunk"] == 2 and batch.info["n_chunks"] == 2 and batch.info["padded"] == 1
+
+
+def test_batch_equals_python_loop(cfg, setup, batch):
+    """Each member of the batch (with a failing neighbour) == its run alone, unbatched."""
+    dist, _, kw = setup
+    spec = mc.RunSpec(dt=0.1, t_end=20.0, t_from=0.0, limit=kw["limit"], seabed_depth=300.0,
+                      series=mc.DEFAULT_SERIES)
+    one = jax.jit(lambda th, k: mc.run_scenario(cfg.system, cfg.loop, cfg.inputs, dist, th, k,
+                                                spec, options=cfg.newton, scheme=cfg.scheme))
+    for i in range(N_SCEN):
+        meas, series = one({k: v[i] for k, v in batch.parameters.items()}, batch.keys[i])
+        failed = int(meas["status"]) != 0 or not bool(meas["steady_ok"])
+        assert failed == batch.failed[i]
+        if failed:
+            continue
+        for name, v in batch.metrics.items():
+            _close(_si(name, v[i]), _si(name, float(meas[name])), f"scenario {i}: {name}")
+        _close(batch.series["depth"][i], series["depth"], f"scenario {i}: depth")
+
+
+def test_same_key_same_result(cfg, setup, batch):
+    dist, samples, kw = setup
+    again = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, samples=samples,
+                          **kw)
+    for name in batch.metrics:
+        assert np.array_equal(again.metrics[name], batch.metrics[name], equal_nan=True)
+    assert np.array_equal(again.series["depth"], batch.series["depth"])
+    assert again.info["compile_s"] == 0.0  # the compiled chunk is reused
+    # Scenario i depends on the key and i only, not on n; another key differs.
+    th4, k4 = mc.draw(dist, 0, 4)
+    th3, k3 = mc.draw(dist, 0, 3)
+    assert np.array_equal(k4[:3], k3) and np.array_equal(th4["current.speed_tau_s"][:3],
+                                                         th3["current.speed_tau_s"])
+    other, _ = mc.draw(dist, 1, 3)
+    assert not np.allclose(other["current.mean_speed_m_s"], th3["current.mean_speed_m_s"])
+
+
+def test_summary_statistics_match_numpy(batch):
+    s = mc.summarize(batch)
+    ok = ~batch.failed
+    for name, row in s["metrics"].items():
+        v = batch.metrics[name][ok]
+        assert row["n"] == v.size == 2
+        assert row["mean"] == pytest.approx(np.mean(v), rel=1e-14)
+        assert row["std"] == pytest.approx(np.std(v, ddof=1), rel=1e-12, abs=1e-14)
+        for q in (5, 50, 95):
+            assert row[f"p{q}"] == pytest.approx(np.percentile(v, q), rel=1e-14)
+        assert (row["min"], row["max"]) == (np.min(v), np.max(v))
+
+
+def test_default_distribution_and_paths(cfg):
+    dist, passes, what = mc.distribution_for_config(cfg)
+    assert passes == 1 and "default" in what
+    th, _ = mc.draw(dist, 3, 64)
+    assert np.all((th["current.mean_speed_m_s"] >= 0) & (th["current.mean_speed_m_s"] <= 0.5))
+    assert np.all(np.abs(th["current.mean_direction_rad"]) <= math.pi)
+    bad = mc.ScenarioDistribution(parameters={"system.terminal.no_such": mc.Uniform(0, 1)})
+    with pytest.raises(ConfigError, match="no numeric field"):
+        mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=1, distribution=bad, t_end=1.0)
+    tree = mc._set({"system": cfg.system, "loop": cfg.loop},
+                   mc._parse("system.terminal.cg[0]"), 0.3, "cg")
+    assert float(tree["system"].terminal.cg[0]) == 0.3
+    assert float(tree["system"].terminal.cg[2]) == float(cfg.system.terminal.cg[2])
+
+
+@pytest.mark.slow  # a third compilation, in a subprocess (about a minute of CPU)
+def test_sharded_equals_unsharded(files, sharded_proc, batch):
+    out, err = sharded_proc.communicate(timeout=900)
+    assert sharded_proc.returncode == 0, err[-3000:]
+    info = json.loads(out.strip().splitlines()[-1])
+    assert info["devices"] == 2 and info["n_devices"] == 2
+    assert "xla_force_host_platform_device_count=2" in info["flags"]  # towjax._xla appends
+    assert "small_while_loop" in info["flags"]
+    got = np.load(files / "sharded.npz")
+    assert np.array_equal(got["failed"], batch.failed)
+    assert np.array_equal(got["status"], batch.status)
+    ok = ~batch.failed
+    _close(got["depth"][ok], batch.series["depth"][ok], "depth")
+    for name, v in batch.metrics.items():
+        _close(_si(name, got["m_" + name]), _si(name, v), name)
+
+
+def test_cli_writes_files(files, batch, capsys):
+    out = files / "cli"
+    rc = main(["montecarlo", str(files / "tiny.toml"), "--n", str(N_SCEN), "--chunk", "2",
+               "--out", str(out), "--seabed-depth", "300", "--no-progress"])
+    assert rc == 0
+    for name in ("metrics.csv", "summary.json", "fan_chart.png", "histograms.png"):
+        assert (out / name).stat().st_size > 0, name
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == N_SCEN
+    assert {"scenario", "failed", "current.mean_speed_m_s", "depth_rms_error_m",
+            "min_seabed_clearance_m"} <= set(rows[0])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n"] == N_SCEN and "depth_rms_error_m" in summary["metrics"]
+    assert summary["run"]["compile_s"] == 0.0  # the same program as the batch above
+    # Same seed: the scenarios the batch did not override are the same runs.
+    for i in (0, 2):
+        assert float(rows[i]["depth_rms_error_m"]) == pytest.approx(
+            batch.metrics["depth_rms_error_m"][i], rel=1e-9)  # CSV: 10 digits
+    assert "scenarios ok" in capsys.readouterr().out
+    assert main(["montecarlo", str(files / "tiny.toml"), "--n", "0", "--out", str(out)]) == 2
+    assert main(["montecarlo", str(files / "tiny.toml"), "--out", str(out), "--param",
+                 "system.terminal.mass=1"]) == 2

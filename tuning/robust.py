@@ -1,0 +1,362 @@
+"""Robust tuning: the smooth controller's gains for the expected (or CVaR) cost over currents.
+
+The six scaling gains of the smooth fuzzy controller (:data:`GAIN_PATHS`, tuned as
+log-gains) minimise a risk measure of the tracking cost
+(:func:`tuning.controller_tuning.tracking_objective`: depth RMS, smooth max |pitch| and
+the deflection-limit penalty over the metrics window) over scenarios drawn from a
+:class:`~towjax.montecarlo.ScenarioDistribution` (by default the random currents of
+docs/monte-carlo.md):
+
+- ``risk="mean"``: the expected cost, estimated by the batch mean;
+- ``risk="cvar"``: the conditional value at risk at level ``alpha`` (0.9: the mean of
+  the worst 10 % of the costs), estimated on the batch as the mean of its largest
+  (1 - alpha) n costs (fractional weight at the boundary), which is differentiable.
+
+Every iteration draws a fresh batch of ``n_train`` scenarios (a new key), evaluates
+the risk and its gradient with ``jax.value_and_grad`` of the batch objective (one
+``jax.vmap`` over the scenarios, each a whole closed-loop run with its own steady
+state; implicit differentiation of every Newton solve), and takes one Adam step
+(:func:`tuning.adam_update`): stochastic gradient descent on the risk. A fixed
+held-out batch of ``n_heldout`` scenarios, drawn once with another key, is evaluated
+before and after (costs and metrics of the smooth controller), with the same
+compiled program (in batches of ``n_train``).
+
+Failed scenarios (no steady state, a failed step) are left out of the risk and
+counted; an iteration whose loss or gradient is not finite is skipped.
+"""
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from towjax import montecarlo as mc
+from towjax.errors import ConfigError
+from towjax.results import OK
+from towjax.trajectory import closed_loop_run
+from tuning import paths
+from tuning.controller_tuning import GAIN_PATHS, Targets, gains_for_config, tracking_objective
+from tuning.optimizers import ProgressPrinter, adam_init, adam_update
+from tuning.scenario import Scenario
+
+__all__ = ["RobustResult", "comparison_table", "heldout_statistics", "risk_measure", "robust_tune",
+           "run_robust_cli"]
+
+
+def risk_measure(costs: jax.Array, ok: jax.Array, risk: str = "mean",
+                 alpha: float = 0.9) -> jax.Array:
+    """The risk of a batch of costs over its successful members (``ok``).
+
+    ``"mean"``: their mean. ``"cvar"``: the mean of the worst (1 - alpha) fraction,
+    CVaR_alpha = (1 / m) sum_i w_i c_(i) over the costs sorted in decreasing order,
+    with m = (1 - alpha) n_ok and w_i = clip(m - i, 0, 1) (the sample estimate of
+    Rockafellar & Uryasev's CVaR; for m < 1, the largest cost).
+    """
+    okf = ok.astype(costs.dtype)
+    safe = jnp.where(ok, costs, 0.0)
+    n_ok = jnp.sum(okf)
+    if risk == "mean":
+        return jnp.sum(safe) / jnp.maximum(n_ok, 1.0)
+    if risk != "cvar":
+        raise ConfigError("risk", risk, 'must be "mean" or "cvar"')
+    ranked = -jnp.sort(-jnp.where(ok, costs, -jnp.inf))  # decreasing, failed last
+    ranked = jnp.where(jnp.isfinite(ranked), ranked, 0.0)
+    m = jnp.maximum((1.0 - alpha) * n_ok, jnp.minimum(n_ok, 1.0))
+    w = jnp.clip(m - jnp.arange(costs.shape[0], dtype=costs.dtype), 0.0, 1.0)
+    return jnp.sum(w * ranked) / jnp.maximum(m, 1e-12)
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustResult:
+    """Gains before/after ({path: value}), the training history (risk of each
+    iteration's batch at the iterate it was drawn for, and the gradient norm), the
+    held-out batch's per-scenario results before and after (metrics include
+    ``tracking_cost``), and settings and wall time (s)."""
+
+    before: dict
+    after: dict
+    loss_history: np.ndarray
+    grad_norm_history: np.ndarray
+    skipped: int
+    heldout_before: mc.MonteCarloResult
+    heldout_after: mc.MonteCarloResult
+    settings: dict
+    wall_s: float
+
+
+def _to_u(x: dict) -> dict:
+    return {k: jnp.log(v) for k, v in x.items()}
+
+
+def _from_u(u: dict) -> dict:
+    return {k: jnp.exp(v) for k, v in u.items()}
+
+
+def _member(u, theta, key, system, loop, inputs, distribution, options, scheme, *,
+            spec: mc.RunSpec, targets: Targets):
+    loop = dataclasses.replace(loop, params=paths.assign(loop.params, _from_u(u)))
+    sys_i, loop_i = mc._apply(system, loop, distribution, theta, key, spec.t_end)
+    traj = closed_loop_run(sys_i, loop_i, inputs, dt=spec.dt, t_end=spec.t_end,
+                           output_interval=spec.output_interval, scheme=scheme,
+                           options=options, checkpoint=True, steady_passes=spec.steady_passes)
+    meas, _ = mc._measures(traj, spec)
+    meas["tracking_cost"] = tracking_objective(traj, targets, spec.t_from)
+    return meas
+
+
+@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha"))
+def _step(u, thetas, keys, system, loop, inputs, distribution, options, scheme, *,
+          spec: mc.RunSpec, targets: Targets, risk: str, alpha: float):
+    """(risk, per-scenario measures) of a batch and the gradient of the risk in ``u``."""
+    def loss(u):
+        member = partial(_member, system=system, loop=loop, inputs=inputs,
+                         distribution=distribution, options=options, scheme=scheme, spec=spec,
+                         targets=targets)
+        meas = jax.vmap(partial(member, u), axis_name=mc.BATCH_AXIS)(thetas, keys)
+        ok = (meas["status"] == OK) & meas["steady_ok"]
+        return risk_measure(meas["tracking_cost"], ok, risk, alpha), meas
+
+    return jax.value_and_grad(loss, has_aux=True)(u)
+
+
+def _evaluate(step, u, thetas: dict, keys: np.ndarray, batch: int, t0: float
+              ) -> mc.MonteCarloResult:
+    """Per-scenario results of the held-out set with the gains ``u`` (batches of ``batch``)."""
+    n = keys.shape[0]
+    outs = []
+    for lo in range(0, n, batch):
+        idx = np.minimum(np.arange(lo, lo + batch), n - 1)
+        (_, meas), _ = step(u, {k: jnp.asarray(v[idx]) for k, v in thetas.items()},
+                            jnp.asarray(keys[idx]))
+        outs.append(jax.tree_util.tree_map(np.asarray, meas))
+    meas = {k: np.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
+    status = meas.pop("status").astype(int)
+    steady_ok = meas.pop("steady_ok").astype(bool)
+    failed = (status != OK) | ~steady_ok
+    meas = {k: np.where(failed, np.nan, v.astype(float)) for k, v in meas.items()}
+    return mc.MonteCarloResult(parameters=thetas, metrics=meas, status=status,
+                               steady_ok=steady_ok, failed=failed, keys=keys, t=None, series={},
+                               info={"wall_s": time.perf_counter() - t0})
+
+
+def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | None = None,
+                n_train: int = 8, n_heldout: int = 32, iterations: int = 15,
+                learning_rate: float = 0.05, risk: str = "mean", alpha: float = 0.9,
+                targets: Targets | None = None, gain_paths: Sequence[str] = GAIN_PATHS,
+                seed: int = 0, steady_passes: int = 1, resample: bool = True,
+                progress: bool = True) -> RobustResult:
+    """Tune the smooth controller's gains on random scenarios (see the module docstring).
+
+    Args:
+        scenario: the :class:`~tuning.scenario.Scenario` (its loop is put in smooth mode).
+        distribution: what varies (default :func:`towjax.montecarlo.default_distribution`).
+        n_train: scenarios per iteration (fresh each iteration); n_heldout: the fixed
+            evaluation set.
+        iterations: Adam steps. learning_rate: Adam's step on the log-gains (0.05: about
+            5 % per step).
+        risk: ``"mean"`` or ``"cvar"`` (at level ``alpha``).
+        targets: the tracking objective's targets (default :class:`Targets`).
+        seed: the training keys are ``fold_in(k_train, iteration)`` and the held-out key
+            ``k_heldout``, with ``k_train, k_heldout = split(PRNGKey(seed))``.
+        steady_passes: steady-state passes (> 1 for currents varying in depth).
+        resample: fresh scenarios every iteration (the method); False: the batch of
+            iteration 0 throughout (deterministic descent on one sample average, for
+            tests and diagnosis).
+        progress: a status line per iteration on stderr.
+    """
+    for name, v, low in (("n_train", n_train, 1), ("n_heldout", n_heldout, 1),
+                         ("iterations", iterations, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ConfigError(name, v, f"must be an integer >= {low}")
+    if risk not in ("mean", "cvar"):
+        raise ConfigError("risk", risk, 'must be "mean" or "cvar"')
+    if not 0.0 < alpha < 1.0:
+        raise ConfigError("alpha", alpha, "must be in (0, 1)")
+    if not hasattr(scenario.loop.params, "depth"):
+        raise ConfigError("controller.type", type(scenario.loop.params).__name__,
+                          'robust tuning tunes the fuzzy controller (controller.type = "fuzzy")')
+    distribution = mc.default_distribution() if distribution is None else distribution
+    targets = Targets() if targets is None else targets
+    smooth = scenario.with_controller_mode("smooth")
+    x0 = paths.select(smooth.loop.params, gain_paths)
+    spec = mc.RunSpec(dt=smooth.dt, t_end=smooth.t_end, output_interval=smooth.output_interval,
+                      t_from=smooth.t_from, steady_passes=steady_passes)
+    options = dataclasses.replace(smooth.options, batch_axis=mc.BATCH_AXIS)
+    inputs = smooth.inputs
+    if inputs is not None and not hasattr(inputs, "at"):
+        inputs = jnp.asarray(inputs, dtype=float)
+    pytrees = (smooth.system, smooth.loop, inputs, distribution, options, smooth.scheme)
+
+    def step(u, thetas, keys):
+        return _step(u, thetas, keys, *pytrees, spec=spec, targets=targets, risk=risk,
+                     alpha=alpha)
+    k_train, k_held = jax.random.split(jax.random.PRNGKey(seed))
+    held_thetas, held_keys = mc.draw(distribution, k_held, n_heldout)
+
+    t0 = time.perf_counter()
+    u = _to_u(x0)
+    heldout_before = _evaluate(step, u, held_thetas, held_keys, n_train, time.perf_counter())
+    state = adam_init(u)
+    losses, gnorms, skipped = [], [], 0
+    printer = ProgressPrinter() if progress else None
+    for it in range(iterations):
+        thetas, keys = mc.draw(distribution, jax.random.fold_in(k_train, it if resample else 0),
+                               n_train)
+        (loss, _), g = step(u, {k: jnp.asarray(v) for k, v in thetas.items()},
+                            jnp.asarray(keys))
+        loss = float(loss)
+        gnorm = float(jnp.sqrt(sum(jnp.sum(v**2) for v in g.values())))
+        losses.append(loss)
+        gnorms.append(gnorm)
+        if printer is not None:
+            printer(it, loss, gnorm)
+        if not (math.isfinite(loss) and math.isfinite(gnorm)):
+            skipped += 1
+            continue
+        u, state = adam_update(g, state, u, learning_rate=learning_rate)
+    if printer is not None and iterations:
+        printer.finish(iterations - 1, losses[-1], gnorms[-1])
+    heldout_after = _evaluate(step, u, held_thetas, held_keys, n_train, time.perf_counter())
+    settings = dict(n_train=n_train, n_heldout=n_heldout, iterations=iterations, resample=resample,
+                    learning_rate=learning_rate, risk=risk, alpha=alpha, seed=seed,
+                    gain_paths=list(gain_paths), targets=dataclasses.asdict(targets),
+                    t_end_s=smooth.t_end, metrics_from_s=smooth.t_from,
+                    n_segments=smooth.system.cable.n_segments)
+    return RobustResult(before={k: float(v) for k, v in x0.items()},
+                        after={k: float(v) for k, v in _from_u(u).items()},
+                        loss_history=np.asarray(losses), grad_norm_history=np.asarray(gnorms),
+                        skipped=skipped, heldout_before=heldout_before,
+                        heldout_after=heldout_after, settings=settings,
+                        wall_s=time.perf_counter() - t0)
+
+
+def heldout_statistics(res: mc.MonteCarloResult, alpha: float = 0.9) -> dict:
+    """:func:`towjax.montecarlo.summarize` of a held-out set, with the mean and the
+    CVaR at ``alpha`` of its tracking costs (``cost_mean``, ``cost_cvar``)."""
+    s = mc.summarize(res, percentiles=(5.0, 50.0, 90.0, 95.0))
+    c = res.metrics["tracking_cost"]
+    ok = np.isfinite(c)
+    s["cost_mean"] = float(np.mean(c[ok])) if ok.any() else math.nan
+    s["cost_cvar"] = float(risk_measure(jnp.asarray(np.where(ok, c, 0.0)), jnp.asarray(ok),
+                                        "cvar", alpha)) if ok.any() else math.nan
+    s["cvar_alpha"] = alpha
+    return s
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _write_csv(path: Path, columns: dict) -> None:
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+
+
+REPORTED = ("tracking_cost", "depth_rms_error_m", "depth_max_error_m", "pitch_max_abs_deg",
+            "pitch_rms_error_deg", "top_tension_max_N")
+
+
+def comparison_table(before: dict, after: dict, names: Sequence[str] = REPORTED) -> str:
+    """Held-out statistics before and after, one row per metric (mean, p50, p95)."""
+    head = ["metric", "mean before", "mean after", "p50 before", "p50 after", "p95 before",
+            "p95 after"]
+    rows = []
+    for k in names:
+        b, a = before["metrics"].get(k), after["metrics"].get(k)
+        if b is None or a is None:
+            continue
+        rows.append([k] + [f"{d[q]:.4g}" for q in ("mean", "p50", "p95") for d in (b, a)])
+    rows.append(["cost CVaR90", f"{before['cost_cvar']:.4g}", f"{after['cost_cvar']:.4g}",
+                 "", "", "", ""])
+    rows.append(["failed", str(before["n_failed"]), str(after["n_failed"]), "", "", "", ""])
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    return "\n".join("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w)
+                                      for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+                     for r in [head, *rows])
+
+
+def run_robust_cli(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32,
+                   iterations: int = 15, *, risk: str = "mean", alpha: float = 0.9,
+                   learning_rate: float = 0.05, seed: int = 0, max_current_speed: float = 0.5,
+                   progress: bool = True) -> int:
+    """Robust tuning with file outputs (for ``towjax tune --robust``); returns 0.
+
+    ``cfg_or_scenario``: a :class:`~towjax.config.RunConfig` with a fuzzy ``[controller]``
+    (its current section chooses the distribution, as for ``towjax montecarlo``:
+    :func:`towjax.montecarlo.distribution_for_config`) or a
+    :class:`~tuning.scenario.Scenario` (the default distribution). Writes to ``out_dir``:
+    ``summary.json`` (``before``/``after``: held-out statistics of every metric and of the
+    tracking cost; gains before/after, also in the config's units; the training
+    history; settings), ``heldout_before.csv``/``heldout_after.csv`` (one row per
+    held-out scenario), ``loss_history.png`` and ``heldout_histograms.png``; prints the
+    comparison table on stdout.
+    """
+    import sys
+
+    if isinstance(cfg_or_scenario, Scenario):
+        scenario = cfg_or_scenario
+        distribution, passes = mc.default_distribution(), 1
+        what = "default random current"
+    else:
+        scenario = Scenario.from_config(cfg_or_scenario)
+        distribution, passes, what = mc.distribution_for_config(
+            cfg_or_scenario, max_current_speed=max_current_speed)
+    sys.stderr.write(f"towjax: robust tuning ({risk}{'' if risk == 'mean' else f' {alpha:g}'}) "
+                     f"over {what}: {iterations} iterations of {n_train} fresh scenarios, "
+                     f"{n_heldout} held out; N = {scenario.system.cable.n_segments}, t_end = "
+                     f"{scenario.t_end:g} s\n")
+    res = robust_tune(scenario, distribution=distribution, n_train=n_train,
+                      n_heldout=n_heldout, iterations=iterations, learning_rate=learning_rate,
+                      risk=risk, alpha=alpha, seed=seed, steady_passes=passes,
+                      progress=progress)
+    before = heldout_statistics(res.heldout_before, alpha)
+    after = heldout_statistics(res.heldout_after, alpha)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"method": "robust", "distribution": what, "settings": res.settings,
+               "before": before, "after": after,
+               "gains_before": gains_for_config(res.before),
+               "gains_after": gains_for_config(res.after),
+               "gains_before_raw": res.before, "gains_after_raw": res.after,
+               "loss_history": res.loss_history, "grad_norm_history": res.grad_norm_history,
+               "skipped_iterations": res.skipped, "wall_s": res.wall_s}
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
+    _write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
+    _write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
+    from towjax.plotting import _pyplot, plot_metric_histograms, save_figure
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
+    ax.plot(np.arange(len(res.loss_history)), res.loss_history, "o-", ms=3)
+    ax.set_xlabel("iteration (fresh batch each)")
+    ax.set_ylabel(f"training {risk} tracking cost")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    save_figure(fig, out / "loss_history.png", close=True)
+    fig = plot_metric_histograms([res.heldout_before.metrics, res.heldout_after.metrics],
+                                 [k for k in REPORTED if k in res.heldout_after.metrics],
+                                 labels=("before", "after"),
+                                 title=f"held-out scenarios ({n_heldout})", bins=20)
+    save_figure(fig, out / "heldout_histograms.png", close=True)
+    print(f"Robust tuning, held-out statistics ({n_heldout} scenarios) -> {out}")
+    print(comparison_table(before, after))
+    return 0
