@@ -22,10 +22,11 @@ NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 CELL_TIMEOUT_S = 600
 
 
-#: Notebooks whose quick mode still compiles whole-run gradients or batches (minutes on
-#: 2 cores): marked slow, so the default suite stays within its budget; ``.ci/run``
-#: executes them in its second step (``-m slow``).
-SLOW_NOTEBOOKS = {"03_gain_tuning.ipynb", "04_wing_codesign.ipynb",
+#: Notebooks whose quick mode takes minutes on 2 cores (03-05 compile whole-run
+#: gradients or batches; 02 repeats the validation studies that test_steady/test_waves
+#: already check): marked slow, so the default suite stays within its budget;
+#: ``.ci/run`` executes them in its second step (``-m slow``).
+SLOW_NOTEBOOKS = {"02_validation.ipynb", "03_gain_tuning.ipynb", "04_wing_codesign.ipynb",
                   "05_monte_carlo_currents.ipynb"}
 
 
