@@ -15,10 +15,11 @@ Cases (each compiled once, then timed after a warm-up; best of ``--repeat``):
   member at every iteration);
 - ``montecarlo B``: :func:`towjax.montecarlo.montecarlo` with ``chunk = n = B`` for
   B = 1, 8, 32, 128 (``batch_axis`` set: one Jacobian for the batch, only when a
-  member needs one);
+  member needs one), ``vmap`` over the default 8 lanes on a CPU (B = 32: four groups
+  of 8 one after another), and B = 32, 128 as one ``vmap`` of all B ("pure vmap");
 - ``2 devices B=32``: the same in a subprocess with
   ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (``shard_map`` over 2 CPU
-  devices, 16 scenarios each).
+  devices, 16 scenarios each, two groups of 8).
 
 Throughput is scenario-steps per second of run time (after compile); memory per
 scenario is XLA's estimate of the compiled chunk's buffers divided by the scenarios
@@ -60,17 +61,21 @@ def _best(fn, repeat: int) -> float:
     return min(times)
 
 
-def bench_montecarlo(b: int, n_segments: int, t_end: float, repeat: int) -> dict:
+def bench_montecarlo(b: int, n_segments: int, t_end: float, repeat: int,
+                     lanes: int | None = None) -> dict:
     from towjax import montecarlo as mc
 
     system, loop, u0, kw = _setup(n_segments, t_end)
-    res = mc.montecarlo(system, loop, u0, n=b, key=0, chunk=b, **kw)  # compile + first run
+    kw.update(n=b, key=0, chunk=b, lanes=lanes)
+    res = mc.montecarlo(system, loop, u0, **kw)  # compile + first run
     runs = [res.info["run_s"]]
     for _ in range(repeat - 1):
-        runs.append(mc.montecarlo(system, loop, u0, n=b, key=0, chunk=b, **kw).info["run_s"])
+        runs.append(mc.montecarlo(system, loop, u0, **kw).info["run_s"])
     steps = res.info["steps_per_scenario"]
     run_s = min(runs)
-    return dict(case=f"montecarlo B={b}", batch=b, devices=res.info["n_devices"],
+    lanes = res.info["lanes"]
+    return dict(case=f"montecarlo B={b}" + (" (pure vmap)" if lanes == b and b > 8 else ""),
+                batch=b, lanes=lanes, devices=res.info["n_devices"],
                 compile_s=res.info["compile_s"], run_s=run_s,
                 scenario_steps_per_s=b * steps / run_s,
                 bytes_per_scenario=res.info["bytes_per_scenario"],
@@ -116,7 +121,8 @@ def bench_plain(b: int | None, n_segments: int, t_end: float, repeat: int) -> di
 def _child(args) -> None:
     """Run one case and print its JSON (this process has the device count set)."""
     if args.case == "montecarlo":
-        out = bench_montecarlo(args.batch, args.segments, args.t_end, args.repeat)
+        out = bench_montecarlo(args.batch, args.segments, args.t_end, args.repeat,
+                               args.lanes or None)
     elif args.case == "unbatched":
         out = bench_plain(None, args.segments, args.t_end, args.repeat)
     else:
@@ -124,13 +130,14 @@ def _child(args) -> None:
     print("RESULT " + json.dumps(out))
 
 
-def _spawn(case: str, batch: int, args, devices: int = 1) -> dict:
+def _spawn(case: str, batch: int, args, devices: int = 1, lanes: int = 0) -> dict:
     env = dict(os.environ)
     if devices > 1:
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "")
                             + f" --xla_force_host_platform_device_count={devices}").strip()
     cmd = [sys.executable, __file__, "--child", case, "--batch", str(batch), "--segments",
-           str(args.segments), "--t-end", str(args.t_end), "--repeat", str(args.repeat)]
+           str(args.segments), "--t-end", str(args.t_end), "--repeat", str(args.repeat),
+           "--lanes", str(lanes)]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     if p.returncode != 0:
@@ -152,6 +159,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "montecarlo.json"))
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--lanes", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         args.case = args.child
@@ -164,6 +172,8 @@ def main(argv=None) -> int:
         rows.append(_spawn("select", 8, args))
     for b in (1, 8, 32) if args.quick else (1, 8, 32, 128):
         rows.append(_spawn("montecarlo", b, args))
+    for b in () if args.quick else (32, 128):
+        rows.append(_spawn("montecarlo", b, args, lanes=b))
     rows.append(_spawn("montecarlo", 32, args, devices=2))
     base = next(r for r in rows if r["case"] == "montecarlo B=1")["scenario_steps_per_s"]
     unb = rows[0]["scenario_steps_per_s"]
@@ -171,14 +181,14 @@ def main(argv=None) -> int:
         r["vs_montecarlo_B1"] = r["scenario_steps_per_s"] / base
         r["vs_unbatched"] = r["scenario_steps_per_s"] / unb
 
-    head = (f"{'case':26s} {'compile s':>9s} {'run s':>8s} {'scen-steps/s':>12s} "
+    head = (f"{'case':30s} {'lanes':>5s} {'compile s':>9s} {'run s':>8s} {'scen-steps/s':>12s} "
             f"{'x MC B=1':>8s} {'x unbatched':>11s} {'MB/scenario':>11s}")
     print(f"Monte Carlo throughput: paper preset N = {args.segments}, {args.t_end:g} s "
           f"({int(round(args.t_end / 0.1))} steps) per scenario, random currents")
     print(head)
     for r in rows:
         mb = r["bytes_per_scenario"]
-        print(f"{r['case']:26s} {r['compile_s']:9.1f} {r['run_s']:8.3f} "
+        print(f"{r['case']:30s} {r.get('lanes', ''):>5} {r['compile_s']:9.1f} {r['run_s']:8.3f} "
               f"{r['scenario_steps_per_s']:12.0f} {r['vs_montecarlo_B1']:8.2f} "
               f"{r['vs_unbatched']:11.2f} {'' if mb is None else f'{mb / 1e6:11.1f}'}")
     out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),

@@ -1,10 +1,11 @@
 """Robust tuning over random currents (issue #6, item 5) on a tiny problem.
 
 The paper vehicle on N = 8 segments, 20 s with the smooth controller on from t = 0,
-batches of three scenarios. One compiled program (the batch objective and its
-gradient) serves every call: the fixed-batch descent, the stochastic run through
-:func:`tuning.robust.run_robust_cli` and the held-out evaluations. Compiling it takes
-about 100 s of CPU here, so those checks are marked ``slow`` (``pytest -m slow``).
+batches of three scenarios. Two compiled programs (the batch objective with its
+gradient, and the forward Monte Carlo of the held-out set) serve every call: the
+fixed-batch descent, the stochastic run through :func:`tuning.robust.run_robust_cli`
+and the held-out evaluations. Compiling them takes about 150 s of CPU here, so those
+checks are marked ``slow`` (``pytest -m slow``).
 """
 
 import json
@@ -48,7 +49,7 @@ def test_risk_measures_against_numpy():
     assert r("cvar", 0.0 + 1e-12) == pytest.approx(np.mean(v), rel=1e-9)
 
 
-@pytest.mark.slow  # the batch objective's gradient compiles in ~100 s
+@pytest.mark.slow  # two compilations, ~150 s of CPU
 def test_robust_tuning_reduces_the_training_objective(fixed_batch):
     res = fixed_batch
     hist = res.loss_history
@@ -58,14 +59,17 @@ def test_robust_tuning_reduces_the_training_objective(fixed_batch):
     assert np.all(res.grad_norm_history > 0)
 
 
-@pytest.mark.slow  # the batch objective's gradient compiles in ~100 s
+@pytest.mark.slow  # two compilations, ~150 s of CPU
 def test_heldout_before_and_after(fixed_batch):
     res = fixed_batch
     for held in (res.heldout_before, res.heldout_after):
         assert held.n == 3 and not held.failed.any()
         assert np.all(np.isfinite(held.metrics["tracking_cost"]))
-    # The same held-out scenarios before and after; only the gains differ.
+    # The same held-out scenarios before and after (one compiled forward program): only
+    # the gains differ.
     assert np.array_equal(res.heldout_before.keys, res.heldout_after.keys)
+    assert res.heldout_after.info["compile_s"] == 0.0
+    assert res.heldout_before.series["depth"].shape == (3, 21)
     before = robust.heldout_statistics(res.heldout_before)
     after = robust.heldout_statistics(res.heldout_after)
     for s in (before, after):
@@ -75,7 +79,7 @@ def test_heldout_before_and_after(fixed_batch):
     assert "tracking_cost" in table and "depth_rms_error_m" in table
 
 
-@pytest.mark.slow  # the batch objective's gradient compiles in ~100 s
+@pytest.mark.slow  # two compilations, ~150 s of CPU
 def test_run_robust_cli_writes_outputs(tmp_path, capsys):
     """Fresh samples every iteration (the method), outputs for ``towjax tune --robust``."""
     out = tmp_path / "robust"

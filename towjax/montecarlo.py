@@ -83,6 +83,8 @@ SERIES = ("depth", "depth_command", "pitch", "pitch_command", "roll", "top_tensi
           "bottom_tension")
 #: The series kept with ``series=True``.
 DEFAULT_SERIES = ("depth", "depth_command")
+#: Default ``vmap`` width on a CPU device (measured: docs/monte-carlo.md).
+CPU_LANES = 8
 
 
 # ----------------------------------------------------------------- distributions
@@ -358,10 +360,18 @@ def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
     return _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec)
 
 
-def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, spec):
+def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, spec, lanes):
+    """A device's share of a chunk: ``vmap`` over ``lanes`` scenarios at a time (the
+    groups one after another with ``lax.map``)."""
     opts = dataclasses.replace(options, batch_axis=BATCH_AXIS)
     one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
-    return jax.vmap(one, axis_name=BATCH_AXIS)(thetas, keys)
+    vmapped = jax.vmap(one, axis_name=BATCH_AXIS)
+    m = keys.shape[0]
+    if lanes >= m:
+        return vmapped(thetas, keys)
+    group = lambda a: a.reshape(m // lanes, lanes, *a.shape[1:])  # noqa: E731
+    out = jax.lax.map(lambda tk: vmapped(*tk), jax.tree_util.tree_map(group, (thetas, keys)))
+    return jax.tree_util.tree_map(lambda a: a.reshape(m, *a.shape[2:]), out)
 
 
 @jax.jit
@@ -445,14 +455,27 @@ def _progress(k: int, n_chunks: int, done: int, n: int) -> None:
 _COMPILED: dict = {}
 
 
-def _compiled(spec: RunSpec, mesh: Mesh | None, args: tuple):
+def _strong(tree):
+    """Every numeric leaf as a strongly typed array (Python floats are weakly typed: a
+    program compiled for one would reject the other)."""
+    def leaf(x):
+        if isinstance(x, bool | int | float | np.ndarray | np.generic | jax.Array):
+            a = jnp.asarray(x)
+            return jnp.asarray(a, dtype=a.dtype)
+        return x
+
+    return jax.tree_util.tree_map(leaf, tree)
+
+
+def _compiled(spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple):
     """The compiled chunk program for ``spec``, ``mesh`` and these argument shapes (cached)."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
-    sig = (spec, mesh, treedef, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
+    sig = (spec, mesh, lanes, treedef, tuple((jnp.shape(x), jnp.result_type(x),
+                                       bool(getattr(x, "weak_type", False))) for x in leaves))
     hit = _COMPILED.get(sig)
     if hit is not None:
         return hit, 0.0
-    fn = partial(_batch, spec=spec)
+    fn = partial(_batch, spec=spec, lanes=lanes)
     if mesh is not None:
         rep = P()
         fn = jax.shard_map(fn, mesh=mesh, in_specs=(rep,) * 6 + (P(MESH_AXIS), P(MESH_AXIS)),
@@ -477,7 +500,7 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
                seabed_depth: float | None = None, limit: float | None = None,
                chunk: int = 32, series: bool | Sequence[str] = False, steady_passes: int = 1,
                extra: Callable | None = None, devices: Sequence | None = None,
-               progress: bool = False) -> MonteCarloResult:
+               lanes: int | None = None, progress: bool = False) -> MonteCarloResult:
     """Run ``n`` scenarios drawn from ``distribution`` (batched, chunked, on all devices).
 
     Args:
@@ -500,6 +523,11 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
         extra: a hashable function ``traj -> {name: scalar}``: more measures.
         devices: devices of the mesh (default ``jax.devices()``, every process's);
             a single device runs without ``shard_map``.
+        lanes: scenarios per ``vmap`` on a device: a device's share of the chunk runs
+            as groups of ``lanes`` one after another (``lax.map``). Default: 8 on a CPU
+            (wider batches lose: the batch iterates as long as its slowest member, and
+            the working set outgrows the caches; docs/monte-carlo.md), the whole share
+            on an accelerator. The chunk is rounded up to a multiple of devices x lanes.
         progress: a progress bar over chunks on stderr.
     """
     n = _check_int("n", n, 1)
@@ -541,8 +569,11 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
     devices = list(jax.devices() if devices is None else devices)
     n_dev = len(devices)
     mesh = Mesh(np.array(devices), (MESH_AXIS,)) if n_dev > 1 else None
-    chunk = min(chunk, n)
-    chunk = -(-chunk // n_dev) * n_dev
+    per_device = -(-min(chunk, n) // n_dev)
+    if lanes is None:
+        lanes = CPU_LANES if devices[0].platform == "cpu" else per_device
+    lanes = min(_check_int("lanes", lanes, 1), per_device)
+    chunk = -(-per_device // lanes) * lanes * n_dev
     n_chunks = -(-n // chunk)
     sharding = NamedSharding(mesh, P(MESH_AXIS)) if mesh is not None else None
     replicated = NamedSharding(mesh, P()) if mesh is not None else None
@@ -556,7 +587,7 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
         put = lambda a: jax.make_array_from_callback(a.shape, sharding, lambda i: a[i])  # noqa: E731
         return put(ks), {k: put(v) for k, v in th.items()}
 
-    base = (system, loop, inputs, distribution, options, scheme)
+    base = _strong((system, loop, inputs, distribution, options, scheme))
     if replicated is not None:
         base = jax.device_put(base, replicated)
 
@@ -570,7 +601,7 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
 
     t_start = time.perf_counter()
     ks0, th0 = device_args(0)
-    compiled, compile_s = _compiled(spec, mesh, (*base, th0, ks0))
+    compiled, compile_s = _compiled(spec, mesh, lanes, (*base, th0, ks0))
     t_run = time.perf_counter()
     outs, pending = [], None
     for c in range(n_chunks):
@@ -600,6 +631,7 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
     except Exception:  # noqa: BLE001  (not every backend reports it)
         chunk_bytes = None
     info = dict(wall_s=t_done - t_start, compile_s=compile_s, run_s=run_s, chunk=chunk,
+                lanes=lanes,
                 n_chunks=n_chunks, padded=n_chunks * chunk - n, n_devices=n_dev,
                 n_processes=jax.process_count(), steps_per_scenario=steps,
                 scenario_steps_per_s=n * steps / run_s if run_s > 0 else math.nan,

@@ -18,8 +18,9 @@ the risk and its gradient with ``jax.value_and_grad`` of the batch objective (on
 state; implicit differentiation of every Newton solve), and takes one Adam step
 (:func:`tuning.adam_update`): stochastic gradient descent on the risk. A fixed
 held-out batch of ``n_heldout`` scenarios, drawn once with another key, is evaluated
-before and after (costs and metrics of the smooth controller), with the same
-compiled program (in batches of ``n_train``).
+before and after (costs, metrics and depth series of the smooth controller) by a
+forward :func:`towjax.montecarlo.montecarlo` with the tracking cost as an extra
+measure (the same compiled program both times: the gains are leaves).
 
 Failed scenarios (no steady state, a failed step) are left out of the risk and
 counted; an iteration whose loss or gradient is not finite is skipped.
@@ -47,8 +48,8 @@ from tuning.controller_tuning import GAIN_PATHS, Targets, gains_for_config, trac
 from tuning.optimizers import ProgressPrinter, adam_init, adam_update
 from tuning.scenario import Scenario
 
-__all__ = ["RobustResult", "comparison_table", "heldout_statistics", "risk_measure", "robust_tune",
-           "run_robust_cli"]
+__all__ = ["RobustResult", "TrackingCost", "comparison_table", "heldout_statistics",
+           "risk_measure", "robust_tune", "run_robust_cli"]
 
 
 def risk_measure(costs: jax.Array, ok: jax.Array, risk: str = "mean",
@@ -127,24 +128,16 @@ def _step(u, thetas, keys, system, loop, inputs, distribution, options, scheme, 
     return jax.value_and_grad(loss, has_aux=True)(u)
 
 
-def _evaluate(step, u, thetas: dict, keys: np.ndarray, batch: int, t0: float
-              ) -> mc.MonteCarloResult:
-    """Per-scenario results of the held-out set with the gains ``u`` (batches of ``batch``)."""
-    n = keys.shape[0]
-    outs = []
-    for lo in range(0, n, batch):
-        idx = np.minimum(np.arange(lo, lo + batch), n - 1)
-        (_, meas), _ = step(u, {k: jnp.asarray(v[idx]) for k, v in thetas.items()},
-                            jnp.asarray(keys[idx]))
-        outs.append(jax.tree_util.tree_map(np.asarray, meas))
-    meas = {k: np.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
-    status = meas.pop("status").astype(int)
-    steady_ok = meas.pop("steady_ok").astype(bool)
-    failed = (status != OK) | ~steady_ok
-    meas = {k: np.where(failed, np.nan, v.astype(float)) for k, v in meas.items()}
-    return mc.MonteCarloResult(parameters=thetas, metrics=meas, status=status,
-                               steady_ok=steady_ok, failed=failed, keys=keys, t=None, series={},
-                               info={"wall_s": time.perf_counter() - t0})
+@dataclasses.dataclass(frozen=True)
+class TrackingCost:
+    """``traj -> {"tracking_cost": J}`` with J of :func:`tracking_objective` (a hashable
+    ``extra`` measure for :func:`towjax.montecarlo.montecarlo`)."""
+
+    targets: Targets
+    t_from: float
+
+    def __call__(self, traj) -> dict:
+        return {"tracking_cost": tracking_objective(traj, self.targets, self.t_from)}
 
 
 def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | None = None,
@@ -152,7 +145,7 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                 learning_rate: float = 0.05, risk: str = "mean", alpha: float = 0.9,
                 targets: Targets | None = None, gain_paths: Sequence[str] = GAIN_PATHS,
                 seed: int = 0, steady_passes: int = 1, resample: bool = True,
-                progress: bool = True) -> RobustResult:
+                heldout_chunk: int = 32, progress: bool = True) -> RobustResult:
     """Tune the smooth controller's gains on random scenarios (see the module docstring).
 
     Args:
@@ -167,6 +160,7 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         seed: the training keys are ``fold_in(k_train, iteration)`` and the held-out key
             ``k_heldout``, with ``k_train, k_heldout = split(PRNGKey(seed))``.
         steady_passes: steady-state passes (> 1 for currents varying in depth).
+        heldout_chunk: chunk of the held-out Monte Carlo runs.
         resample: fresh scenarios every iteration (the method); False: the batch of
             iteration 0 throughout (deterministic descent on one sample average, for
             tests and diagnosis).
@@ -199,11 +193,20 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         return _step(u, thetas, keys, *pytrees, spec=spec, targets=targets, risk=risk,
                      alpha=alpha)
     k_train, k_held = jax.random.split(jax.random.PRNGKey(seed))
-    held_thetas, held_keys = mc.draw(distribution, k_held, n_heldout)
+
+    def heldout(u):  # a forward Monte Carlo of the fixed held-out scenarios
+        loop = dataclasses.replace(smooth.loop,
+                                   params=paths.assign(smooth.loop.params, _from_u(u)))
+        return mc.montecarlo(smooth.system, loop, inputs, n=n_heldout, key=k_held,
+                             distribution=distribution, dt=spec.dt, t_end=spec.t_end,
+                             output_interval=spec.output_interval, t_from=spec.t_from,
+                             scheme=smooth.scheme, options=smooth.options,
+                             chunk=heldout_chunk, series=True, steady_passes=steady_passes,
+                             extra=TrackingCost(targets, spec.t_from), progress=progress)
 
     t0 = time.perf_counter()
     u = _to_u(x0)
-    heldout_before = _evaluate(step, u, held_thetas, held_keys, n_train, time.perf_counter())
+    heldout_before = heldout(u)
     state = adam_init(u)
     losses, gnorms, skipped = [], [], 0
     printer = ProgressPrinter() if progress else None
@@ -224,7 +227,7 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         u, state = adam_update(g, state, u, learning_rate=learning_rate)
     if printer is not None and iterations:
         printer.finish(iterations - 1, losses[-1], gnorms[-1])
-    heldout_after = _evaluate(step, u, held_thetas, held_keys, n_train, time.perf_counter())
+    heldout_after = heldout(u)
     settings = dict(n_train=n_train, n_heldout=n_heldout, iterations=iterations, resample=resample,
                     learning_rate=learning_rate, risk=risk, alpha=alpha, seed=seed,
                     gain_paths=list(gain_paths), targets=dataclasses.asdict(targets),
