@@ -21,9 +21,10 @@ Cases (each compiled once, then timed after a warm-up; best of ``--repeat``):
   ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (``shard_map`` over 2 CPU
   devices, 16 scenarios each, two groups of 8).
 
-Throughput is scenario-steps per second of run time (after compile); memory per
-scenario is XLA's estimate of the compiled chunk's buffers divided by the scenarios
-it holds. Writes ``benchmarks/results/montecarlo.json``.
+Throughput is scenario-steps per second of run time (after compile); the memory is
+XLA's estimate of the compiled chunk's buffers (arguments, outputs, temporaries) per
+lane, about what one scenario in flight costs (the JSON also has it per scenario of
+the chunk). Writes ``benchmarks/results/montecarlo.json``.
 
     python benchmarks/bench_montecarlo.py [--segments 50] [--t-end 60] [--quick]
 """
@@ -79,6 +80,7 @@ def bench_montecarlo(b: int, n_segments: int, t_end: float, repeat: int,
                 compile_s=res.info["compile_s"], run_s=run_s,
                 scenario_steps_per_s=b * steps / run_s,
                 bytes_per_scenario=res.info["bytes_per_scenario"],
+                bytes_per_lane=res.info["bytes_per_lane"],
                 failed=int(res.failed.sum()),
                 newton_mean_iterations=float(res.metrics["newton_mean_iterations"].mean()))
 
@@ -114,6 +116,7 @@ def bench_plain(b: int | None, n_segments: int, t_end: float, repeat: int) -> di
     return dict(case="unbatched" if b is None else f"select (plain vmap) B={b}", batch=nb,
                 devices=1, compile_s=compile_s, run_s=run_s,
                 scenario_steps_per_s=nb * steps / run_s, bytes_per_scenario=total / nb,
+                bytes_per_lane=total / nb,
                 failed=None, newton_mean_iterations=None, checksum=float(np.sum(
                     np.asarray(compiled(*args)))))
 
@@ -182,15 +185,15 @@ def main(argv=None) -> int:
         r["vs_unbatched"] = r["scenario_steps_per_s"] / unb
 
     head = (f"{'case':30s} {'lanes':>5s} {'compile s':>9s} {'run s':>8s} {'scen-steps/s':>12s} "
-            f"{'x MC B=1':>8s} {'x unbatched':>11s} {'MB/scenario':>11s}")
+            f"{'x MC B=1':>8s} {'x unbatched':>11s} {'MB/lane':>8s}")
     print(f"Monte Carlo throughput: paper preset N = {args.segments}, {args.t_end:g} s "
           f"({int(round(args.t_end / 0.1))} steps) per scenario, random currents")
     print(head)
     for r in rows:
-        mb = r["bytes_per_scenario"]
+        mb = r["bytes_per_lane"]
         print(f"{r['case']:30s} {r.get('lanes', ''):>5} {r['compile_s']:9.1f} {r['run_s']:8.3f} "
               f"{r['scenario_steps_per_s']:12.0f} {r['vs_montecarlo_B1']:8.2f} "
-              f"{r['vs_unbatched']:11.2f} {'' if mb is None else f'{mb / 1e6:11.1f}'}")
+              f"{r['vs_unbatched']:11.2f} {'' if mb is None else f'{mb / 1e6:8.2f}'}")
     out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                        "python": platform.python_version()},
            "settings": {"n_segments": args.segments, "t_end_s": args.t_end, "dt_s": 0.1,

@@ -420,7 +420,8 @@ class MonteCarloResult:
         info: wall, compile and run times (s), chunk size, devices, processes, steps
             per scenario, throughput (scenario-steps per second of run time), and the
             compiled chunk's memory (XLA's estimate of its arguments, outputs and
-            temporaries, bytes; per device with several devices) and per scenario.
+            temporaries, bytes; per device with several devices), per scenario of the
+            chunk and per lane (about the memory of one scenario in flight).
     """
 
     parameters: dict[str, np.ndarray]
@@ -637,7 +638,8 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
                 scenario_steps_per_s=n * steps / run_s if run_s > 0 else math.nan,
                 device_kind=str(devices[0].platform), chunk_bytes=chunk_bytes,
                 bytes_per_scenario=None if chunk_bytes is None
-                else chunk_bytes * n_dev / chunk)
+                else chunk_bytes * n_dev / chunk,
+                bytes_per_lane=None if chunk_bytes is None else chunk_bytes / lanes)
     t = (np.arange(n_out + 1) * spec.output_interval) if names else None
     return MonteCarloResult(parameters=thetas, metrics=meas, status=status,
                             steady_ok=steady_ok, failed=failed, keys=keys, t=t, series=ser,
