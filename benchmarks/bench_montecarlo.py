@@ -6,20 +6,22 @@ benchmark short every scenario is 60 s (600 steps of 0.1 s) with the controller 
 the sine command on from t = 0 (period 60 s, amplitude 10 m), so the whole run is the
 closed-loop phase of the paper scenario (the part that costs Newton iterations).
 
-Cases (each compiled once, then timed after a warm-up; best of ``--repeat``):
+Cases (each compiled once, then timed after a warm-up; best of ``--repeat`` runs or of
+as many as fill 3 s, whichever is more):
 
 - ``unbatched``: one scenario, ``jax.jit`` of :func:`towjax.montecarlo.run_scenario`
   with the default Newton options (what ``towjax.simulate`` does for one run);
 - ``select B=8``: ``jax.vmap`` of the same function without ``batch_axis``: under
   ``vmap`` the chord Newton's ``lax.cond`` becomes a ``select`` (a Jacobian for every
   member at every iteration);
-- ``montecarlo B``: :func:`towjax.montecarlo.montecarlo` with ``chunk = n = B`` for
-  B = 1, 8, 32, 128 (``batch_axis`` set: one Jacobian for the batch, only when a
-  member needs one), ``vmap`` over the default 8 lanes on a CPU (B = 32: four groups
-  of 8 one after another), and B = 32, 128 as one ``vmap`` of all B ("pure vmap");
-- ``2 devices B=32``: the same in a subprocess with
-  ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (``shard_map`` over 2 CPU
-  devices, 16 scenarios each, two groups of 8).
+- ``montecarlo B``: :func:`towjax.montecarlo.montecarlo` with ``chunk = n = B`` on one
+  CPU device (``TOWJAX_CPU_DEVICES=1``) for B = 1, 8, 32, 128 (``batch_axis`` set:
+  a Jacobian only for a member that needs one), ``vmap`` over the default 8 lanes
+  (B = 32: four groups of 8 one after another), and B = 32, 128 as one ``vmap`` of
+  all B ("pure vmap");
+- ``K devices B``: the same with towjax's default of one CPU device per core (K, in
+  a subprocess each): ``shard_map`` over K devices, B/K scenarios each, in groups
+  of 8. This is what ``towjax.montecarlo`` does by default on a K-core machine.
 
 Throughput is scenario-steps per second of run time (after compile); the memory is
 XLA's estimate of the compiled chunk's buffers (arguments, outputs, temporaries) per
@@ -53,9 +55,15 @@ def _setup(n_segments: int, t_end: float):
     return system, loop, presets.paper_deflections(), kw
 
 
+#: Each case is repeated until its timed runs add up to this many seconds (short runs
+#: are noisy: B = 1 runs 600 steps in about 0.1 s).
+MIN_TIMED_S = 3.0
+
+
 def _best(fn, repeat: int) -> float:
+    """Best of at least ``repeat`` runs, and of as many as fit in MIN_TIMED_S."""
     times = []
-    for _ in range(repeat):
+    while len(times) < repeat or sum(times) < MIN_TIMED_S:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
@@ -70,7 +78,7 @@ def bench_montecarlo(b: int, n_segments: int, t_end: float, repeat: int,
     kw.update(n=b, key=0, chunk=b, lanes=lanes)
     res = mc.montecarlo(system, loop, u0, **kw)  # compile + first run
     runs = [res.info["run_s"]]
-    for _ in range(repeat - 1):
+    while len(runs) < repeat or sum(runs) < MIN_TIMED_S:
         runs.append(mc.montecarlo(system, loop, u0, **kw).info["run_s"])
     steps = res.info["steps_per_scenario"]
     run_s = min(runs)
@@ -134,10 +142,7 @@ def _child(args) -> None:
 
 
 def _spawn(case: str, batch: int, args, devices: int = 1, lanes: int = 0) -> dict:
-    env = dict(os.environ)
-    if devices > 1:
-        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "")
-                            + f" --xla_force_host_platform_device_count={devices}").strip()
+    env = dict(os.environ, TOWJAX_CPU_DEVICES=str(devices))  # towjax._xla reads it
     cmd = [sys.executable, __file__, "--child", case, "--batch", str(batch), "--segments",
            str(args.segments), "--t-end", str(args.t_end), "--repeat", str(args.repeat),
            "--lanes", str(lanes)]
@@ -151,6 +156,13 @@ def _spawn(case: str, batch: int, args, devices: int = 1, lanes: int = 0) -> dic
     if devices > 1:
         out["case"] = f"{devices} devices B={batch}"
     return out
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def main(argv=None) -> int:
@@ -177,7 +189,10 @@ def main(argv=None) -> int:
         rows.append(_spawn("montecarlo", b, args))
     for b in () if args.quick else (32, 128):
         rows.append(_spawn("montecarlo", b, args, lanes=b))
-    rows.append(_spawn("montecarlo", 32, args, devices=2))
+    cores = _cores()
+    if cores > 1:
+        for b in (8, 32) if args.quick else (8, 32, 128):
+            rows.append(_spawn("montecarlo", b, args, devices=cores))
     base = next(r for r in rows if r["case"] == "montecarlo B=1")["scenario_steps_per_s"]
     unb = rows[0]["scenario_steps_per_s"]
     for r in rows:

@@ -108,6 +108,7 @@ def test_gradient_matches_finite_differences(gradient_check, group):
     assert err < 1e-5, f"{group}: relative error {err:.2e}\n AD {ad}\n FD {fd}"
 
 
+@pytest.mark.slow  # a third gradient compilation (~45 s); the FD checks stay in the default run
 def test_reverse_equals_forward_mode():
     """The implicit rule serves jvp and vjp alike: <grad, v> == jvp along v (a point body
     on 10 segments, a speed change; open loop, so the run is cheap to compile)."""

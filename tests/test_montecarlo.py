@@ -5,7 +5,9 @@ paper-exact controller on from t = 0, random currents) is run once as a batch of
 three scenarios in chunks of two (the second chunk padded), with scenario 1 given an
 absurd current so that it fails. Against that batch: the same scenarios one by one,
 unbatched (``vmap`` == Python loop to 1e-12), the same call again (same key -> same
-result), a subprocess with two forced host devices (sharded == unsharded), NumPy
+result), a subprocess with the other device count (this process has one CPU device
+per core, towjax's default; the subprocess one if that is several, else two:
+sharded == unsharded), NumPy
 statistics, and the CLI (same settings, so the compiled batch is reused). The
 subprocess (a ``slow`` test) starts first and compiles while this process does.
 """
@@ -124,7 +126,10 @@ def setup(cfg):
 def sharded_proc(files, setup):
     """The sharded run in a subprocess with two host devices, started early."""
     np.savez(files / "samples.npz", **setup[1])
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    # This process has one CPU device per core (towjax._xla): the subprocess gets the
+    # other case, so one of the two runs is sharded over two devices and one is not.
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["TOWJAX_CPU_DEVICES"] = "1" if len(jax.devices()) > 1 else "2"
     proc = subprocess.Popen([sys.executable, "-c", SUBPROCESS, str(files / "tiny.toml"),
                              str(files / "samples.npz"), str(files / "sharded.npz")],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -234,9 +239,9 @@ def test_sharded_equals_unsharded(files, sharded_proc, batch):
     out, err = sharded_proc.communicate(timeout=900)
     assert sharded_proc.returncode == 0, err[-3000:]
     info = json.loads(out.strip().splitlines()[-1])
-    assert info["devices"] == 2 and info["n_devices"] == 2
-    assert "xla_force_host_platform_device_count=2" in info["flags"]  # towjax._xla appends
-    assert "small_while_loop" in info["flags"]
+    assert {info["n_devices"], batch.info["n_devices"]} == {1, 2}  # sharded vs unsharded
+    assert info["devices"] == info["n_devices"]
+    assert "small_while_loop" in info["flags"]  # towjax._xla's own option is kept
     got = np.load(files / "sharded.npz")
     assert np.array_equal(got["failed"], batch.failed)
     assert np.array_equal(got["status"], batch.status)

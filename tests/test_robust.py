@@ -95,3 +95,59 @@ def test_run_robust_cli_writes_outputs(tmp_path, capsys):
                  "heldout_histograms.png"):
         assert (out / name).stat().st_size > 0, name
     assert "tracking_cost" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("option, value", [("--n-train", "0"), ("--n-heldout", "-1"),
+                                           ("--alpha", "1.5"), ("--risk", "worst")])
+def test_cli_rejects_bad_robust_options(tmp_path, capsys, option, value):
+    """``towjax tune --robust`` refuses bad options with exit status 2 and a message
+    naming the option, before anything is compiled."""
+    from towjax.cli import main
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    argv = ["tune", str(root / "examples" / "paper.toml"), "--robust", "--out",
+            str(tmp_path / "o"), "--segments", "4", "--t-end", "10", option, value]
+    if option == "--risk":  # argparse's choices: usage error, exit status 2
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+    else:
+        assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert option.lstrip("-").replace("-", "_") in err.replace("-", "_"), err
+
+
+@pytest.mark.slow  # two compilations of the batch gradient, ~4 min of CPU
+def test_training_batch_split_over_devices_gives_the_same_gradient():
+    """The training batch split over two devices (``shard_map``; the gains replicated,
+    their cotangents summed over the devices) gives the risk and gradient of one device."""
+    import jax
+
+    from towjax import montecarlo as mc
+    from tuning import paths
+    from tuning.controller_tuning import GAIN_PATHS, Targets
+
+    if len(jax.devices()) < 2:
+        pytest.skip("needs two devices (towjax makes one per core; TOWJAX_CPU_DEVICES=2)")
+    sc = _scenario().with_controller_mode("smooth")
+    spec = mc.RunSpec(dt=sc.dt, t_end=sc.t_end, output_interval=sc.output_interval,
+                      t_from=sc.t_from)
+    dist = mc.default_distribution()
+    u = {k: jnp.log(v) for k, v in paths.select(sc.loop.params, GAIN_PATHS).items()}
+    thetas, keys = mc.draw(dist, 3, 4)
+    thetas = {k: jnp.asarray(v) for k, v in thetas.items()}
+    out = {}
+    for n in (1, 2):
+        step, n_dev = robust._training_step(sc, dist, spec, Targets(), "cvar", 0.75, 4,
+                                            jax.devices()[:n])
+        assert n_dev == n
+        (loss, meas), grad = step(u, thetas, jnp.asarray(keys))
+        out[n] = (float(loss), {k: float(v) for k, v in grad.items()},
+                  np.asarray(meas["tracking_cost"]))
+    # Same arithmetic up to rounding (vmap widths 4 and 2 fuse differently), which the
+    # sharply smoothed closed loop amplifies to ~1e-12 in a cost (measured 1.2e-12).
+    assert out[2][0] == pytest.approx(out[1][0], rel=1e-10)
+    np.testing.assert_allclose(out[2][2], out[1][2], rtol=1e-10)
+    for k, g1 in out[1][1].items():
+        assert out[2][1][k] == pytest.approx(g1, rel=1e-9, abs=1e-12 * max(
+            abs(v) for v in out[1][1].values())), k

@@ -423,18 +423,32 @@ def test_bounded_dataclass_and_trainable_subset():
 # ----------------------------------------------------------------------------- progress
 
 
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
 def test_progress_printer():
-    stream = io.StringIO()
+    # On a terminal: one live line, rewritten, closed once (the last state not twice).
+    stream = _Terminal()
     printer = ProgressPrinter(stream=stream)
     res = lbfgs(quadratic, jnp.zeros(8), progress=printer)
     assert res.message == "gtol"
     jax.effects_barrier()
     text = stream.getvalue()
     n = int(res.history.n_iterations)
-    assert text.count("\r") == n + 2 and text.endswith("\n") and text.count("\n") == 1
+    assert text.count("\r") == n + 1 and text.endswith("\n") and text.count("\n") == 1
     assert text.startswith("\riter    0  loss 0.000e+00  |g| ")
     last = text.rstrip("\n").split("\r")[-1]
     assert last.startswith(f"iter {n:4d}  loss ")
+
+    # Elsewhere (a log file): a line per iteration, each once.
+    log = io.StringIO()
+    lbfgs(quadratic, jnp.zeros(8), progress=ProgressPrinter(stream=log))
+    jax.effects_barrier()
+    lines = log.getvalue().splitlines()
+    assert "\r" not in log.getvalue() and len(lines) == n + 1
+    assert [int(x.split()[1]) for x in lines] == list(range(n + 1))
 
     calls = []
     adam(quadratic, jnp.zeros(8), steps=5, progress=lambda i, f, g: calls.append((i, f, g)))

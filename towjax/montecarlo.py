@@ -22,10 +22,11 @@ unbatched solve (see :class:`~towjax.solver.NewtonOptions`).
 Scale-out: the chunk is split over a 1-D device mesh (axis ``"scenarios"``) with
 ``jax.shard_map``: each device runs ``vmap`` over its share, with no communication
 inside the run. By default the mesh holds every device JAX sees, ``jax.devices()``:
-all local devices (e.g. ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` on a
-CPU) and, after ``jax.distributed.initialize()``, the devices of every process. Run
-the same program on every host: each process builds the same inputs from the key,
-feeds its own devices' shares, and every process gets the whole result back.
+all local devices (on a CPU one per core, which towjax asks for at import: see
+:mod:`towjax._xla` and ``TOWJAX_CPU_DEVICES``) and, after
+``jax.distributed.initialize()``, the devices of every process. Run the same program
+on every host: each process builds the same inputs from the key, feeds its own
+devices' shares, and every process gets the whole result back.
 
 Units are SI (m, s, m/s, N, rad) unless a name says otherwise (``_deg``).
 """
@@ -522,8 +523,9 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
             :data:`SERIES`; they cost n * (t_end / output_interval + 1) floats each.
         steady_passes: steady-state passes (> 1 for a current varying in depth).
         extra: a hashable function ``traj -> {name: scalar}``: more measures.
-        devices: devices of the mesh (default ``jax.devices()``, every process's);
-            a single device runs without ``shard_map``.
+        devices: devices of the mesh (default ``jax.devices()``, every process's; on
+            one host, no more than ``min(n, chunk)`` of them); a single device runs
+            without ``shard_map``.
         lanes: scenarios per ``vmap`` on a device: a device's share of the chunk runs
             as groups of ``lanes`` one after another (``lax.map``). Default: 8 on a CPU
             (wider batches lose: the batch iterates as long as its slowest member, and
@@ -568,6 +570,8 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
         thetas[name] = v
 
     devices = list(jax.devices() if devices is None else devices)
+    if jax.process_count() == 1 and len(devices) > min(n, chunk):
+        devices = devices[:min(n, chunk)]  # no device would get only padding
     n_dev = len(devices)
     mesh = Mesh(np.array(devices), (MESH_AXIS,)) if n_dev > 1 else None
     per_device = -(-min(chunk, n) // n_dev)

@@ -41,12 +41,14 @@ class NewtonOptions:
             (static; None, the default: not batched). Under ``vmap`` the ``lax.cond``
             that refreshes the factor becomes a ``select``: every member would form and
             factor the Jacobian at every iteration. With the axis named, the chord
-            iterations run in an inner loop without the Jacobian in its body, and the
-            Jacobian is formed between those loops, once for the batch, only when some
-            still-iterating member needs a refresh (the decision is reduced over the
-            batch with ``lax.psum``, so the ``cond`` stays a branch); each member takes
-            the new factor only if it asked for it itself, so every member's iterates
-            are those of its unbatched solve. Valid only inside
+            iterations run in an inner loop without the Jacobian in its body, and
+            between those loops the members that need a refresh get one: their
+            Jacobians are formed one member at a time as unbatched computations (the
+            member's unknowns and parameters gathered from the batch; the decisions are
+            reduced over the batch with ``lax.psum``/``lax.pmin``, so the loop and the
+            ``cond`` stay branches), so a refresh costs what it costs unbatched. Each
+            member takes a new factor only if it asked for it itself, so every member's
+            iterates are those of its unbatched solve. Valid only inside
             ``vmap(..., axis_name=batch_axis)`` (see :mod:`towjax.montecarlo`).
     """
 
@@ -76,7 +78,8 @@ def _norm(rhs: Array, rhs_last: Array) -> Array:
 
 def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess: Array,
                  options: NewtonOptions, factor: linalg.BlockFactor | None = None,
-                 have_factor: Array | bool = False) -> NewtonResult:
+                 have_factor: Array | bool = False,
+                 member_jacobian: Callable | None = None) -> NewtonResult:
     """Solve residual(y, z) = 0 by Newton's method from (y_guess, z_guess).
 
     Args:
@@ -84,6 +87,9 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
         jacobian: (y, z) -> :class:`~towjax.linalg.BlockTridiagonal`.
         factor: a factorisation to start from (chord Newton); ignored unless
             ``have_factor``.
+        member_jacobian: with ``options.batch_axis`` only: (i, y, z) -> the Jacobian of
+            batch member ``i`` at its (y, z), computed once, not per member (see
+            :func:`_batched_loop`); None: every member evaluates ``jacobian``.
 
     The loop stops at convergence, at ``max_iterations``, or on a non-finite residual.
     """
@@ -99,7 +105,7 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
     c0 = (y_guess, z_guess, rhs, rhs_last, res0, jnp.int32(0), jnp.int32(0), refresh0, hist0)
     if options.batch_axis is not None:
         (y, z, _, _, res, it, nfac, _, hist), fac = _batched_loop(residual, jacobian, options,
-                                                                   c0, factor)
+                                                                   c0, factor, member_jacobian)
     else:
         def body(c):
             s, fac = c
@@ -139,16 +145,48 @@ def _update(residual: Callable, options: NewtonOptions, s, fac: linalg.BlockFact
 
 
 def _batched_loop(residual: Callable, jacobian: Callable, options: NewtonOptions, s0,
-                  factor: linalg.BlockFactor):
+                  factor: linalg.BlockFactor, member_jacobian: Callable | None = None):
     """The Newton loop of one member of a ``vmap`` over ``options.batch_axis``: the same
-    updates as the unbatched loop, with the Jacobian out of the updates' loop body."""
+    updates as the unbatched loop, with the Jacobian out of the updates' loop body.
+
+    With ``member_jacobian``, a refresh forms the Jacobian of each member that asked for
+    one, one member at a time, as an unbatched computation (the member's unknowns and
+    parameters are gathered from the batch): a refresh costs what it costs unbatched,
+    not a Jacobian for every member of the batch (on a CPU a batched Jacobian and
+    factorisation cost 0.7-1.0x B unbatched ones at B = 8-32, while a refresh is
+    usually wanted by one member; docs/monte-carlo.md).
+    """
+    axis = options.batch_axis
+
+    def refresh_batch(s, fac, need):
+        new = lax.cond(lax.psum(need.astype(jnp.int32), axis) > 0,
+                       lambda: linalg.factor(jacobian(s[0], s[1])), lambda: fac)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(need, a, b), new, fac)
+
+    def refresh_members(s, fac, need):
+        lane = lax.axis_index(axis)
+
+        def one(c):
+            pending, fac = c
+            i = lax.pmin(jnp.where(pending, lane, jnp.iinfo(jnp.int32).max), axis)
+            y_i, z_i = (lax.all_gather(v, axis)[i] for v in (s[0], s[1]))
+            new = linalg.factor(member_jacobian(i, y_i, z_i))  # unbatched: once
+            mine = lane == i
+            fac = jax.tree_util.tree_map(lambda a, b: jnp.where(mine, a, b), new, fac)
+            return pending & ~mine, fac
+
+        # The cond keeps the (usual) no-refresh episode from entering the loop, whose
+        # carried factor would otherwise be copied in and out (measured: 2x slower).
+        any_need = lax.psum(need.astype(jnp.int32), axis) > 0
+        return lax.cond(any_need, lambda: lax.while_loop(
+            lambda c: lax.psum(c[0].astype(jnp.int32), axis) > 0, one, (need, fac))[1],
+            lambda: fac)
+
     def episode(c):
         s, fac = c
-        # The members due for a refresh get a new factor (one Jacobian for the batch) ...
+        # The members due for a refresh get a new factor ...
         need = _active(options, s) & s[7]
-        wanted = lax.psum(need.astype(jnp.int32), options.batch_axis) > 0
-        new = lax.cond(wanted, lambda: linalg.factor(jacobian(s[0], s[1])), lambda: fac)
-        fac = jax.tree_util.tree_map(lambda a, b: jnp.where(need, a, b), new, fac)
+        fac = (refresh_batch if member_jacobian is None else refresh_members)(s, fac, need)
 
         # ... then updates with it until converged or the next refresh is due.
         def more(sf):
@@ -160,6 +198,11 @@ def _batched_loop(residual: Callable, jacobian: Callable, options: NewtonOptions
         return s, fac
 
     return lax.while_loop(lambda c: _active(options, c[0]), episode, (s0, factor))
+
+
+def _member_of(tree, i: Array, axis: str):
+    """Batch member ``i`` of every leaf of ``tree`` (inside ``vmap(axis_name=axis)``)."""
+    return jax.tree_util.tree_map(lambda p: lax.all_gather(jnp.asarray(p), axis)[i], tree)
 
 
 # ------------------------------------------------------------- implicit differentiation
@@ -175,9 +218,13 @@ def _zero_tangent(x):
 
 @partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _implicit(residual, jacobian, options, params, y_guess, z_guess, factor, have_factor):
+    member = None
+    if options.batch_axis is not None:
+        def member(i, y, z):
+            return jacobian(y, z, _member_of(params, i, options.batch_axis))
     return newton_solve(lambda y, z: residual(y, z, params),
                         lambda y, z: jacobian(y, z, params),
-                        y_guess, z_guess, options, factor, have_factor)
+                        y_guess, z_guess, options, factor, have_factor, member)
 
 
 @_implicit.defjvp

@@ -102,12 +102,22 @@ def cmd_tune(args) -> int:
     out = Path(args.out)
     if args.maxiter is not None and args.maxiter < 1:
         raise ConfigError("--maxiter", args.maxiter, "must be an integer >= 1")
+    if args.robust:  # checked before the configuration is built
+        for name in ("n_train", "n_heldout"):
+            v = getattr(args, name)
+            if v < 1:
+                raise ConfigError("--" + name.replace("_", "-"), v, "must be an integer >= 1")
+        if not 0.0 < args.alpha < 1.0:
+            raise ConfigError("--alpha", args.alpha, "must be in (0, 1)")
     data = _config_data(args)
     cfg = config_from_dict(data, source=args.config)
     if args.robust:
         from tuning.robust import run_robust_cli
 
-        return run_robust_cli(cfg, out, progress=not args.no_progress)
+        return run_robust_cli(cfg, out, n_train=args.n_train, n_heldout=args.n_heldout,
+                              iterations=args.maxiter or 12, risk=args.risk,
+                              alpha=args.alpha, seed=args.seed,
+                              progress=not args.no_progress)
     if args.demo == "sysid":
         from tuning.system_id import Experiment, demo
 
@@ -209,7 +219,16 @@ def add_parser(sub) -> None:
     p.add_argument("--demo", choices=("controller", "codesign", "sysid"), default="controller")
     p.add_argument("--robust", action="store_true",
                    help="robust tuning over sampled currents (tuning.robust)")
-    p.add_argument("--maxiter", type=int, help="optimiser iterations (default per demo)")
+    p.add_argument("--maxiter", type=int,
+                   help="optimiser iterations (default per demo; --robust: 12 Adam steps)")
+    p.add_argument("--risk", choices=("mean", "cvar"), default="mean",
+                   help="--robust: minimise the expected cost or its CVaR (default mean)")
+    p.add_argument("--alpha", type=float, default=0.9, help="--robust: CVaR level (0.9)")
+    p.add_argument("--n-train", type=int, default=8,
+                   help="--robust: fresh scenarios per iteration (8)")
+    p.add_argument("--n-heldout", type=int, default=32,
+                   help="--robust: fixed held-out scenarios (32)")
+    p.add_argument("--seed", type=int, default=0, help="--robust: random seed (0)")
     p.add_argument("--segments", type=int, help="override cable.n_segments")
     p.add_argument("--t-end", type=float, help="override simulation.t_end, s")
     p.add_argument("--no-progress", action="store_true", help="no progress output")

@@ -143,9 +143,11 @@ class OptimizeResult:
 class ProgressPrinter:
     """Progress callback that keeps one live status line on a text stream.
 
-    Each call rewrites the line (carriage return, no newline), e.g.
-    ``iter   12  loss 1.234e-02  |g| 3.4e-05``; :meth:`finish`, which the optimisers
-    call once after their loop, writes the final state and a newline.
+    On a terminal each call rewrites the line (carriage return, no newline), e.g.
+    ``iter   12  loss 1.234e-02  |g| 3.4e-05``; on anything else (a log file, a pipe, a
+    notebook's captured stream) each call writes its own line. :meth:`finish`, which
+    the optimisers call once after their loop, writes the final state unless it is
+    already the last line, and ends the live line with a newline.
 
     Args:
         stream: text stream; None means ``sys.stderr`` (looked up at each call).
@@ -158,22 +160,38 @@ class ProgressPrinter:
         self.stream = stream
         self.every = int(every)
         self._width = 0
+        self._last: tuple | None = None  # what the last write showed
 
-    def _write(self, iteration: int, loss: float, grad_norm: float, end: str) -> None:
-        stream = sys.stderr if self.stream is None else self.stream
+    def _stream(self) -> TextIO:
+        return sys.stderr if self.stream is None else self.stream
+
+    def _write(self, iteration: int, loss: float, grad_norm: float, final: bool) -> None:
+        stream = self._stream()
+        live = bool(getattr(stream, "isatty", lambda: False)())
         line = f"iter {iteration:4d}  loss {loss:.3e}  |g| {grad_norm:.1e}"
-        pad = " " * max(0, self._width - len(line))
-        self._width = 0 if end else len(line)
-        stream.write("\r" + line + pad + end)
+        if live:
+            pad = " " * max(0, self._width - len(line))
+            self._width = 0 if final else len(line)
+            stream.write("\r" + line + pad + ("\n" if final else ""))
+        else:
+            stream.write(line + "\n")
+        self._last = (iteration, loss, grad_norm)
         stream.flush()
 
     def __call__(self, iteration: int, loss: float, grad_norm: float) -> None:
         if iteration % self.every == 0:
-            self._write(iteration, loss, grad_norm, "")
+            self._write(iteration, loss, grad_norm, False)
 
     def finish(self, iteration: int, loss: float, grad_norm: float) -> None:
-        """Write the final line followed by a newline."""
-        self._write(iteration, loss, grad_norm, "\n")
+        """Write the final line (once) and end the live line."""
+        if self._last == (iteration, loss, grad_norm):
+            stream = self._stream()
+            if self._width:  # a live line is open: close it
+                stream.write("\n")
+                stream.flush()
+            self._width = 0
+            return
+        self._write(iteration, loss, grad_norm, True)
 
 
 print_progress = ProgressPrinter()

@@ -15,7 +15,8 @@ docs/monte-carlo.md):
 Every iteration draws a fresh batch of ``n_train`` scenarios (a new key), evaluates
 the risk and its gradient with ``jax.value_and_grad`` of the batch objective (one
 ``jax.vmap`` over the scenarios, each a whole closed-loop run with its own steady
-state; implicit differentiation of every Newton solve), and takes one Adam step
+state; implicit differentiation of every Newton solve; the batch split over the
+devices with ``shard_map``, on a CPU one per core), and takes one Adam step
 (:func:`tuning.adam_update`): stochastic gradient descent on the risk. A fixed
 held-out batch of ``n_heldout`` scenarios, drawn once with another key, is evaluated
 before and after (costs, metrics and depth series of the smooth controller) by a
@@ -38,6 +39,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from towjax import montecarlo as mc
 from towjax.errors import ConfigError
@@ -113,19 +116,50 @@ def _member(u, theta, key, system, loop, inputs, distribution, options, scheme, 
     return meas
 
 
-@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha"))
+@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha", "mesh"))
 def _step(u, thetas, keys, system, loop, inputs, distribution, options, scheme, *,
-          spec: mc.RunSpec, targets: Targets, risk: str, alpha: float):
-    """(risk, per-scenario measures) of a batch and the gradient of the risk in ``u``."""
+          spec: mc.RunSpec, targets: Targets, risk: str, alpha: float, mesh: Mesh | None):
+    """(risk, per-scenario measures) of a batch and the gradient of the risk in ``u``.
+
+    With a ``mesh``, the batch is split over its devices (``shard_map``; the gains are
+    replicated, so reverse mode sums their cotangents over the devices)."""
+    member = partial(_member, system=system, loop=loop, inputs=inputs,
+                     distribution=distribution, options=options, scheme=scheme, spec=spec,
+                     targets=targets)
+
+    def batch(u, thetas, keys):
+        return jax.vmap(partial(member, u), axis_name=mc.BATCH_AXIS)(thetas, keys)
+
+    if mesh is not None:
+        batch = jax.shard_map(batch, mesh=mesh, in_specs=(P(), P(mc.MESH_AXIS), P(mc.MESH_AXIS)),
+                              out_specs=P(mc.MESH_AXIS), check_vma=False)
+
     def loss(u):
-        member = partial(_member, system=system, loop=loop, inputs=inputs,
-                         distribution=distribution, options=options, scheme=scheme, spec=spec,
-                         targets=targets)
-        meas = jax.vmap(partial(member, u), axis_name=mc.BATCH_AXIS)(thetas, keys)
+        meas = batch(u, thetas, keys)
         ok = (meas["status"] == OK) & meas["steady_ok"]
         return risk_measure(meas["tracking_cost"], ok, risk, alpha), meas
 
     return jax.value_and_grad(loss, has_aux=True)(u)
+
+
+def _training_step(smooth: Scenario, distribution: mc.ScenarioDistribution, spec: mc.RunSpec,
+                   targets: Targets, risk: str, alpha: float, n_train: int, devices: list):
+    """``(step, n_devices)``: ``step(u, thetas, keys) -> ((risk, measures), grad)`` of a
+    training batch of ``n_train`` scenarios, split over the largest number of
+    ``devices`` that divides ``n_train``."""
+    options = dataclasses.replace(smooth.options, batch_axis=mc.BATCH_AXIS)
+    inputs = smooth.inputs
+    if inputs is not None and not hasattr(inputs, "at"):
+        inputs = jnp.asarray(inputs, dtype=float)
+    pytrees = (smooth.system, smooth.loop, inputs, distribution, options, smooth.scheme)
+    n_dev = max(d for d in range(1, len(devices) + 1) if n_train % d == 0)
+    mesh = Mesh(np.array(devices[:n_dev]), (mc.MESH_AXIS,)) if n_dev > 1 else None
+
+    def step(u, thetas, keys):
+        return _step(u, thetas, keys, *pytrees, spec=spec, targets=targets, risk=risk,
+                     alpha=alpha, mesh=mesh)
+
+    return step, n_dev
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +179,8 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                 learning_rate: float = 0.05, risk: str = "mean", alpha: float = 0.9,
                 targets: Targets | None = None, gain_paths: Sequence[str] = GAIN_PATHS,
                 seed: int = 0, steady_passes: int = 1, resample: bool = True,
-                heldout_chunk: int = 32, progress: bool = True) -> RobustResult:
+                heldout_chunk: int = 32, devices: Sequence | None = None,
+                progress: bool = True) -> RobustResult:
     """Tune the smooth controller's gains on random scenarios (see the module docstring).
 
     Args:
@@ -161,6 +196,9 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
             ``k_heldout``, with ``k_train, k_heldout = split(PRNGKey(seed))``.
         steady_passes: steady-state passes (> 1 for currents varying in depth).
         heldout_chunk: chunk of the held-out Monte Carlo runs.
+        devices: devices the training batch and the held-out runs are split over
+            (default: this process's devices, on a CPU one per core; the training batch
+            uses the largest number of them that divides ``n_train``).
         resample: fresh scenarios every iteration (the method); False: the batch of
             iteration 0 throughout (deterministic descent on one sample average, for
             tests and diagnosis).
@@ -183,15 +221,12 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
     x0 = paths.select(smooth.loop.params, gain_paths)
     spec = mc.RunSpec(dt=smooth.dt, t_end=smooth.t_end, output_interval=smooth.output_interval,
                       t_from=smooth.t_from, steady_passes=steady_passes)
-    options = dataclasses.replace(smooth.options, batch_axis=mc.BATCH_AXIS)
     inputs = smooth.inputs
     if inputs is not None and not hasattr(inputs, "at"):
         inputs = jnp.asarray(inputs, dtype=float)
-    pytrees = (smooth.system, smooth.loop, inputs, distribution, options, smooth.scheme)
-
-    def step(u, thetas, keys):
-        return _step(u, thetas, keys, *pytrees, spec=spec, targets=targets, risk=risk,
-                     alpha=alpha)
+    devices = list(jax.local_devices() if devices is None else devices)
+    step, n_dev = _training_step(smooth, distribution, spec, targets, risk, alpha, n_train,
+                                 devices)
     k_train, k_held = jax.random.split(jax.random.PRNGKey(seed))
 
     def heldout(u):  # a forward Monte Carlo of the fixed held-out scenarios
@@ -202,7 +237,8 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                              output_interval=spec.output_interval, t_from=spec.t_from,
                              scheme=smooth.scheme, options=smooth.options,
                              chunk=heldout_chunk, series=True, steady_passes=steady_passes,
-                             extra=TrackingCost(targets, spec.t_from), progress=progress)
+                             extra=TrackingCost(targets, spec.t_from), devices=devices,
+                             progress=progress)
 
     t0 = time.perf_counter()
     u = _to_u(x0)
@@ -232,6 +268,7 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                     learning_rate=learning_rate, risk=risk, alpha=alpha, seed=seed,
                     gain_paths=list(gain_paths), targets=dataclasses.asdict(targets),
                     t_end_s=smooth.t_end, metrics_from_s=smooth.t_from,
+                    training_devices=n_dev,
                     n_segments=smooth.system.cable.n_segments)
     return RobustResult(before={k: float(v) for k, v in x0.items()},
                         after={k: float(v) for k, v in _from_u(u).items()},

@@ -1,0 +1,50 @@
+"""towjax._xla: the XLA CPU options set at import, in fresh interpreters.
+
+One CPU device per usable core by default (what ``montecarlo`` shards over),
+``TOWJAX_CPU_DEVICES`` to choose, a user's own device-count flag kept, and a clear
+error for a bad value.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+PROBE = ("import json, os, towjax, jax; print(json.dumps({'devices': len(jax.devices()), "
+         "'flags': os.environ.get('XLA_FLAGS', '')}))")
+
+
+def _probe(**env_overrides) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("XLA_FLAGS", "TOWJAX_CPU_DEVICES", "JAX_NUM_CPU_DEVICES",
+                        "TOWJAX_NO_XLA_FLAGS")}
+    env.update(env_overrides)
+    p = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_default_is_one_device_per_usable_core():
+    out = _probe()
+    assert out["devices"] == len(os.sched_getaffinity(0))
+    assert "xla_cpu_small_while_loop_byte_threshold" in out["flags"]
+
+
+def test_chosen_count_and_users_flag_are_respected():
+    assert _probe(TOWJAX_CPU_DEVICES="3")["devices"] == 3
+    assert _probe(TOWJAX_CPU_DEVICES="1")["devices"] == 1
+    out = _probe(XLA_FLAGS="--xla_force_host_platform_device_count=4", TOWJAX_CPU_DEVICES="2")
+    assert out["devices"] == 4 and out["flags"].count("device_count") == 1
+    assert _probe(TOWJAX_NO_XLA_FLAGS="1")["devices"] == 1
+
+
+@pytest.mark.parametrize("value", ["0", "two"])
+def test_bad_count_is_a_clear_error(value):
+    env = dict(os.environ, TOWJAX_CPU_DEVICES=value)
+    env.pop("XLA_FLAGS", None)
+    p = subprocess.run([sys.executable, "-c", "import towjax"], env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode != 0 and "TOWJAX_CPU_DEVICES must be an integer >= 1" in p.stderr
