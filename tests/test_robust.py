@@ -29,6 +29,17 @@ def _scenario() -> Scenario:
                     t_end=20.0, t_from=5.0)
 
 
+def test_outlier_gradients_are_recognised():
+    """The exploding-gradient rule on the norms of the 1500 s paper run (docs)."""
+    history = [144.8, 9547.3, 4551.6, 12882.9]
+    assert not robust.is_outlier(3.0e4, history, 1e3)  # a bad batch, not an explosion
+    assert robust.is_outlier(3.8e41, history, 1e3)
+    assert robust.is_outlier(6.7e50, [*history, 3.8e41], 1e3)  # the median is robust
+    assert not robust.is_outlier(3.8e41, history, None)  # the rule switched off
+    assert not robust.is_outlier(1e9, [], 1e3)  # nothing to compare with yet
+    assert robust.is_outlier(5e6, [float("nan"), 2e3], 1e3)  # non-finite norms ignored
+
+
 @pytest.fixture(scope="module")
 def fixed_batch():
     """Deterministic descent on one training batch (resample=False)."""

@@ -24,7 +24,13 @@ forward :func:`towjax.montecarlo.montecarlo` with the tracking cost as an extra
 measure (the same compiled program both times: the gains are leaves).
 
 Failed scenarios (no steady state, a failed step) are left out of the risk and
-counted; an iteration whose loss or gradient is not finite is skipped.
+counted. An iteration whose loss or gradient is not finite is skipped, and so is one
+whose gradient norm exceeds ``outlier_factor`` times the median of the norms seen
+before it: over a long closed-loop run the sharply smoothed controller can be
+near chatter for one scenario of a batch, whose gradient then explodes (measured on
+the paper scenario at 1500 s: |g| of 1e23 to 1e50 in three of twelve iterations,
+against 1e2 to 3e4 otherwise). Such a gradient carries no descent direction, and one
+Adam step with it would inflate Adam's second moment and freeze the later steps.
 """
 
 import dataclasses
@@ -52,7 +58,7 @@ from tuning.optimizers import ProgressPrinter, adam_init, adam_update
 from tuning.scenario import Scenario
 
 __all__ = ["RobustResult", "TrackingCost", "comparison_table", "heldout_statistics",
-           "risk_measure", "robust_tune", "run_robust_cli"]
+           "is_outlier", "risk_measure", "robust_tune", "run_robust_cli"]
 
 
 def risk_measure(costs: jax.Array, ok: jax.Array, risk: str = "mean",
@@ -94,6 +100,15 @@ class RobustResult:
     heldout_after: mc.MonteCarloResult
     settings: dict
     wall_s: float
+
+
+def is_outlier(grad_norm: float, earlier: Sequence[float], factor: float | None) -> bool:
+    """Whether ``grad_norm`` exceeds ``factor`` times the median of the finite ``earlier``
+    gradient norms (False without earlier ones or with ``factor`` None)."""
+    finite = [g for g in earlier if math.isfinite(g)]
+    if factor is None or not finite:
+        return False
+    return grad_norm > factor * float(np.median(finite))
 
 
 def _to_u(x: dict) -> dict:
@@ -180,7 +195,7 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                 targets: Targets | None = None, gain_paths: Sequence[str] = GAIN_PATHS,
                 seed: int = 0, steady_passes: int = 1, resample: bool = True,
                 heldout_chunk: int = 32, devices: Sequence | None = None,
-                progress: bool = True) -> RobustResult:
+                outlier_factor: float | None = 1e3, progress: bool = True) -> RobustResult:
     """Tune the smooth controller's gains on random scenarios (see the module docstring).
 
     Args:
@@ -202,6 +217,8 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         resample: fresh scenarios every iteration (the method); False: the batch of
             iteration 0 throughout (deterministic descent on one sample average, for
             tests and diagnosis).
+        outlier_factor: skip an iteration whose gradient norm exceeds this times the
+            median of the earlier ones (None: only non-finite ones are skipped).
         progress: a status line per iteration on stderr.
     """
     for name, v, low in (("n_train", n_train, 1), ("n_heldout", n_heldout, 1),
@@ -257,7 +274,8 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         gnorms.append(gnorm)
         if printer is not None:
             printer(it, loss, gnorm)
-        if not (math.isfinite(loss) and math.isfinite(gnorm)):
+        if not (math.isfinite(loss) and math.isfinite(gnorm)) or is_outlier(
+                gnorm, gnorms[:-1], outlier_factor):
             skipped += 1
             continue
         u, state = adam_update(g, state, u, learning_rate=learning_rate)
@@ -268,7 +286,7 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                     learning_rate=learning_rate, risk=risk, alpha=alpha, seed=seed,
                     gain_paths=list(gain_paths), targets=dataclasses.asdict(targets),
                     t_end_s=smooth.t_end, metrics_from_s=smooth.t_from,
-                    training_devices=n_dev,
+                    training_devices=n_dev, outlier_factor=outlier_factor,
                     n_segments=smooth.system.cable.n_segments)
     return RobustResult(before={k: float(v) for k, v in x0.items()},
                         after={k: float(v) for k, v in _from_u(u).items()},
