@@ -53,6 +53,7 @@ from towjax.currents import GaussMarkovCurrent, SumCurrent
 from towjax.errors import ConfigError
 from towjax.results import OK, STATUS_TEXT
 from towjax.schemes import BoxScheme, Scheme
+from towjax.simulation import progress_bar
 from towjax.solver import NewtonOptions
 from towjax.trajectory import closed_loop_run
 
@@ -445,13 +446,7 @@ class MonteCarloResult:
 
 
 def _progress(k: int, n_chunks: int, done: int, n: int) -> None:
-    width = 30
-    filled = int(width * k / n_chunks)
-    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {100 * k / n_chunks:5.1f}% "
-                     f"chunk {k}/{n_chunks} ({done}/{n} scenarios)")
-    if k == n_chunks:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+    progress_bar(k, n_chunks, f"chunk {k}/{n_chunks} ({done}/{n} scenarios)")
 
 
 _COMPILED: dict = {}

@@ -157,17 +157,21 @@ def factor_of(system: TowSystem, scheme: Scheme, scales: Scales, old: State, dt:
     return factor(step_jacobian(old.y / scales.y(), old.z / z_sc, system, scheme, ctx, scales))
 
 
+def progress_bar(k: int, n: int, text: str) -> None:
+    """Draw ``[####....]  pp.p% text`` for k of n done on stderr (a newline at k = n)."""
+    width = 30
+    filled = int(width * k / n)
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {100 * k / n:5.1f}% {text}")
+    if k == n:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
 def _progress_print(k, n, t):
     k, n = int(k), int(n)
     if k != n and (100 * k) // n == (100 * (k - 1)) // n:
         return  # redraw once per percent
-    width = 30
-    filled = int(width * k / n)
-    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {100 * k / n:5.1f}% "
-                     f"t = {float(t):9.2f} s")
-    if k == n:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+    progress_bar(k, n, f"t = {float(t):9.2f} s")
 
 
 def _check_positive(name: str, value: float) -> float:

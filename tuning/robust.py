@@ -40,7 +40,6 @@ import time
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -309,26 +308,6 @@ def heldout_statistics(res: mc.MonteCarloResult, alpha: float = 0.9) -> dict:
     return s
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def _write_csv(path: Path, columns: dict) -> None:
-    names = list(columns)
-    data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
-
-
 REPORTED = ("tracking_cost", "depth_rms_error_m", "depth_max_error_m", "pitch_max_abs_deg",
             "pitch_rms_error_deg", "top_tension_max_N")
 
@@ -369,6 +348,8 @@ def run_robust_cli(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 
     comparison table on stdout.
     """
     import sys
+
+    from towjax.cli import _jsonable, _write_csv
 
     if isinstance(cfg_or_scenario, Scenario):
         scenario = cfg_or_scenario
