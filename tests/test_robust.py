@@ -38,6 +38,11 @@ def test_outlier_gradients_are_recognised():
     assert not robust.is_outlier(3.8e41, history, None)  # the rule switched off
     assert not robust.is_outlier(1e9, [], 1e3)  # nothing to compare with yet
     assert robust.is_outlier(5e6, [float("nan"), 2e3], 1e3)  # non-finite norms ignored
+    from towjax.errors import ConfigError
+
+    for bad in (0.5, float("inf"), "big"):
+        with pytest.raises(ConfigError, match="outlier_factor"):
+            robust.robust_tune(_scenario(), outlier_factor=bad, progress=False)
 
 
 @pytest.fixture(scope="module")

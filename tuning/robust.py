@@ -228,6 +228,10 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         raise ConfigError("risk", risk, 'must be "mean" or "cvar"')
     if not 0.0 < alpha < 1.0:
         raise ConfigError("alpha", alpha, "must be in (0, 1)")
+    if outlier_factor is not None and not (isinstance(outlier_factor, int | float)
+                                           and math.isfinite(outlier_factor)
+                                           and outlier_factor > 1.0):
+        raise ConfigError("outlier_factor", outlier_factor, "must be None or a number > 1")
     if not hasattr(scenario.loop.params, "depth"):
         raise ConfigError("controller.type", type(scenario.loop.params).__name__,
                           'robust tuning tunes the fuzzy controller (controller.type = "fuzzy")')
