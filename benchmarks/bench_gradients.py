@@ -10,8 +10,9 @@ runs in its own process (clean peak memory); times are the best of ``--repeat``
 calls after compilation.
 
     python benchmarks/bench_gradients.py [--segments 50] [--t-end 1500] [--repeat 2]
+                                         [--json PATH]
 
-Prints a table and writes ``benchmarks/results/gradients.json``.
+Prints a table and writes ``benchmarks/results/gradients.json`` (or ``--json PATH``).
 """
 
 import argparse
@@ -67,6 +68,8 @@ def main() -> None:
     ap.add_argument("--segments", type=int, default=50)
     ap.add_argument("--t-end", type=float, default=1500.0)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--json", metavar="PATH", default=str(HERE / "results" / "gradients.json"),
+                    help="where to write the results (default benchmarks/results/gradients.json)")
     ap.add_argument("--child", choices=("forward", "gradient"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -101,8 +104,8 @@ def main() -> None:
     target = (result["ratio_gradient_forward"] <= 4.0, result["gradient_peak_rss_mb"] <= 2048)
     print(f"targets: ratio <= 4: {'met' if target[0] else 'MISSED'}; "
           f"gradient memory <= 2 GB: {'met' if target[1] else 'MISSED'}")
-    out = HERE / "results" / "gradients.json"
-    out.parent.mkdir(exist_ok=True)
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(f"wrote {out}")
 

@@ -99,6 +99,7 @@ def bench_plain(b: int | None, n_segments: int, t_end: float, repeat: int) -> di
     import numpy as np
 
     from towjax import montecarlo as mc
+    from towjax._xla import RUN_COMPILE_OPTIONS
 
     system, loop, u0, kw = _setup(n_segments, t_end)
     dist = mc.default_distribution()
@@ -113,7 +114,7 @@ def bench_plain(b: int | None, n_segments: int, t_end: float, repeat: int) -> di
     else:
         fn, args = jax.jit(jax.vmap(one)), (thetas, keys)
     t0 = time.perf_counter()
-    compiled = fn.lower(*args).compile()
+    compiled = fn.lower(*args).compile(RUN_COMPILE_OPTIONS)
     compile_s = time.perf_counter() - t0
     compiled(*args).block_until_ready()
     run_s = _best(lambda: compiled(*args).block_until_ready(), repeat)

@@ -1,10 +1,18 @@
 """Shared fixtures: systems and compiled runs are built once per session."""
 
-import numpy as np
-import pytest
+import os
+from pathlib import Path
 
-import towjax as tj
-from towjax import postprocess
+# The tests' own compilation cache, inside the clone: test files (and xdist workers)
+# share compiled programs, and a clean clone (CI) still starts cold.
+os.environ.setdefault("TOWJAX_CACHE_DIR",
+                      str(Path(__file__).resolve().parents[1] / ".cache" / "towjax-tests"))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import towjax as tj  # noqa: E402
+from towjax import postprocess  # noqa: E402
 
 
 def sphere_system(n_segments: int = 100, ship: tj.ShipMotion | None = None,

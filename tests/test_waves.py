@@ -7,6 +7,7 @@ import pytest
 
 import towjax as tj
 from towjax.frames import cable_frame
+from towjax.solver import NewtonOptions
 
 WATER = tj.Water(1025.0, 9.81)
 DIAMETER = 0.015
@@ -89,8 +90,13 @@ def kicked_runs():
     system = taut_system(20, EA, ship)
     ss = tj.steady_state(system)
     runs = {}
+    # A Newton tolerance well below the chatter measured: with the default 1e-9 a step
+    # whose predictor is already within it takes no update, and what is left of the
+    # kick after generalized-alpha has damped it (~1e-6 of it) is that tolerance's
+    # noise, not the scheme's (1e-11 leaves 4e-9).
+    options = NewtonOptions(tol=1e-11)
     for name, scheme in [("box", tj.BoxScheme()), ("alpha", tj.GeneralizedAlpha(0.5))]:
-        runs[name] = tj.simulate(system, ss, dt=0.05, t_end=5.0, scheme=scheme)
+        runs[name] = tj.simulate(system, ss, dt=0.05, t_end=5.0, scheme=scheme, options=options)
     return runs
 
 
@@ -108,4 +114,4 @@ def test_generalized_alpha_damps_what_the_box_scheme_leaves(kicked_runs):
     alpha_kept = chatter(alpha, late) / chatter(alpha, early)
     assert chatter(box, early) > 1e-3  # the kick does excite it
     assert box_kept > 0.5, box_kept  # box scheme: undamped
-    assert alpha_kept < 1e-6, alpha_kept  # rho_inf = 0.5: gone within ~20 steps
+    assert alpha_kept < 1e-7, alpha_kept  # rho_inf = 0.5: gone within ~20 steps

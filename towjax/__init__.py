@@ -12,6 +12,11 @@ from towjax import _xla  # noqa: F401  (sets XLA CPU options before the backend 
 
 jax.config.update("jax_enable_x64", True)
 
+from towjax import _cache  # noqa: E402
+
+#: Where compiled programs are kept between runs (None: off); see ``towjax._cache``.
+compilation_cache_dir = _cache.enable()
+
 from towjax import montecarlo, presets  # noqa: E402  (towjax.montecarlo(...) is callable)
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402

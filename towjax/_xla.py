@@ -1,9 +1,10 @@
 """XLA CPU options, set once, before JAX's backend starts (see docs/performance.md).
 
-XLA CPU fuses a ``while`` loop body into one kernel only when the body is small;
-the Newton step is not, so without raising the threshold every small op in the
-body runs separately. Single-threaded OpenBLAS avoids a pathological slowdown
-of small dense solves.
+XLA CPU fuses a ``while`` loop body into one kernel only when the body is small
+and holds no library call; the Newton step is not small, so without raising the
+threshold every small op in the body runs separately (and forward runs are
+compiled without library fusions, ``RUN_COMPILE_OPTIONS``). Single-threaded OpenBLAS
+avoids a pathological slowdown of small dense solves.
 
 One CPU device per core: a JAX CPU device runs a program on one thread, and the
 step is compute-bound (``vmap`` does not make B scenarios cheaper than B runs;
@@ -23,6 +24,13 @@ import os
 _FLAGS = (
     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000",
 )
+
+#: Options of the compiled forward runs (``simulate``, ``montecarlo``): no YNNPACK
+#: library fusions, since a loop holding one is not compiled into one kernel (the
+#: Jacobian's reductions became such fusions, and the whole step then ran op by op,
+#: ~80 us a step at N = 100). Not process-wide: with it, gradient programs (whose
+#: backward loops then become very large kernels) compile much longer.
+RUN_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 
 def cpu_device_count() -> int:
@@ -53,3 +61,33 @@ if os.environ.get("TOWJAX_NO_XLA_FLAGS", "") != "1":
             _extra.append(f"--xla_force_host_platform_device_count={_n}")
     if _extra:
         os.environ["XLA_FLAGS"] = " ".join([_current, *_extra]).strip()
+
+
+def computed_once(fn, *args):
+    """``fn(*args)``, evaluated once and stored, not fused into its consumers.
+
+    XLA CPU counts elementwise arithmetic (including its own polynomial sin/cos) as
+    cheap and fuses, so recomputes, a shared intermediate into every consumer; for
+    the cable's node terms, used by two segments and six equations each, that made a
+    residual evaluation several times slower. A conditional's results are always
+    stored, so ``fn`` runs as a branch of a ``lax.cond`` on a runtime predicate (the
+    first input is not NaN; the other branch returns NaN, which a NaN input would give
+    anyway). Differentiable and batchable like ``fn`` (under ``vmap`` the
+    conditional becomes a select).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    @jax.custom_jvp
+    def once(*a):
+        leaf = jnp.ravel(jax.tree_util.tree_leaves(a)[0])[0]
+        shapes = jax.eval_shape(fn, *a)
+        # The other branch runs only for a NaN first input, whose results are NaN anyway.
+        return jax.lax.cond(leaf == leaf, fn, lambda *_: jax.tree_util.tree_map(
+            lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes), *a)
+
+    # Derivatives (Jacobians, gradients) differentiate ``fn`` itself: no conditional
+    # in their programs, which compile faster (conditionals cost compile time).
+    once.defjvp(lambda primals, tangents: jax.jvp(fn, primals, tangents))
+    return once(*args)
+

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from towjax.frames import cable_frame, cable_rotation_vector
+from towjax.frames import angle_trig
 from towjax.water import Water
 
 #: Velocity scale of the smooth |.| used in quadratic drag (m/s); keeps gradients
@@ -85,6 +85,85 @@ class Cable:
         return tension / self.EA
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class NodeTerms:
+    """What F needs at one point besides Y_s and Y_t (docs/model.md section 2).
+
+    F is affine in (Y_s, Y_t) with coefficients that depend on Y and the current only,
+    so these terms are evaluated once per node and time level and shared by the two
+    segments that meet there (and, at a time level that is already known, by every
+    Newton iterate of the step): the trigonometric functions of the angles are the
+    costly part of a residual evaluation on a CPU. Leaves broadcast over leading axes.
+
+    Attributes:
+        velocity: (..., 3) (u, v, w), m/s.
+        tension: T, N.  strain: e = T / EA.
+        sin_vp, cos_vp: of the out-of-plane angle vp.
+        load: (..., 3) momentum terms without rates: -w0 (row 3 of D) - hydrodynamic
+            drag, N/m (local t, n, b components).
+    """
+
+    velocity: Array
+    tension: Array
+    strain: Array
+    sin_vp: Array
+    cos_vp: Array
+    load: Array
+
+
+def node_terms(y: Array, current: Array, cable: Cable, water: Water) -> NodeTerms:
+    """The :class:`NodeTerms` of Y = (T, u, v, w, vt, vp) (..., 6) in ``current`` (..., 3)."""
+    T, vt, vp = y[..., 0], y[..., 4], y[..., 5]
+    vel = y[..., 1:4]
+    ct, st, cp, sp = angle_trig(vt, vp)
+    ux, uy, uz = current[..., 0], current[..., 1], current[..., 2]
+    # q = D^T U_c - (u, v, w) with the columns t, n, b of D (towjax.frames.cable_frame),
+    # written out: small products stay elementwise (no dot in the compiled loop).
+    q_t = ct * cp * ux + sp * uy - st * cp * uz - vel[..., 0]
+    q_n = -ct * sp * ux + cp * uy + st * sp * uz - vel[..., 1]
+    q_b = st * ux + ct * uz - vel[..., 2]
+    e = cable.strain(T)
+    rho = water.density
+    stretch = jnp.sqrt(1.0 + e)
+    f_t = 0.5 * rho * jnp.pi * cable.diameter * cable.Cdt * smooth_abs(q_t) * q_t * stretch
+    q_perp = jnp.sqrt(q_n**2 + q_b**2 + SMOOTH_ABS_EPS**2)
+    k_n = 0.5 * rho * cable.diameter * cable.Cdn * q_perp * stretch
+    w0 = cable.wet_weight(water)
+    # row 3 of D: (-sin vt cos vp, sin vt sin vp, cos vt)
+    load = jnp.stack([w0 * st * cp - f_t, -w0 * st * sp - k_n * q_n, -w0 * ct - k_n * q_b],
+                     axis=-1)
+    return NodeTerms(velocity=vel, tension=T, strain=e, sin_vp=sp, cos_vp=cp, load=load)
+
+
+def residual_from_terms(terms: NodeTerms, y_s: Array, y_t: Array, cable: Cable,
+                        water: Water) -> Array:
+    """F (..., 6) from a point's :class:`NodeTerms` and its Y_s, Y_t (..., 6)."""
+    vel, T, e, sp, cp = terms.velocity, terms.tension, terms.strain, terms.sin_vp, terms.cos_vp
+    u, v, w = vel[..., 0], vel[..., 1], vel[..., 2]
+
+    def rotation_cross(d_vt, d_vp):  # w x (u, v, w) with w = (sp d_vt, cp d_vt, d_vp)
+        a, b, c = sp * d_vt, cp * d_vt, d_vp
+        return b * w - c * v, c * u - a * w, a * v - b * u
+
+    ws = rotation_cross(y_s[..., 4], y_s[..., 5])
+    wt = rotation_cross(y_t[..., 4], y_t[..., 5])
+    one_e = 1.0 + e
+    e_t = cable.strain(y_t[..., 0])
+    rho, area = water.density, cable.area()
+    m = cable.mass_per_length
+    m_t = m + cable.Ca_tangential * rho * area
+    m_n = m + cable.Ca_normal * rho * area
+    return jnp.stack([
+        y_s[..., 1] + ws[0] - e_t,
+        y_s[..., 2] + ws[1] - one_e * y_t[..., 5],
+        y_s[..., 3] + ws[2] + one_e * cp * y_t[..., 4],
+        m_t * (y_t[..., 1] + wt[0]) - y_s[..., 0] + terms.load[..., 0],
+        m_n * (y_t[..., 2] + wt[1]) - T * y_s[..., 5] + terms.load[..., 1],
+        m_n * (y_t[..., 3] + wt[2]) + T * cp * y_s[..., 4] + terms.load[..., 2],
+    ], axis=-1)
+
+
 def cable_residual(y: Array, y_s: Array, y_t: Array, current: Array, cable: Cable,
                    water: Water) -> Array:
     """The six equations F(Y, Y_s, Y_t) of MODEL.md section 2 at one point.
@@ -97,31 +176,6 @@ def cable_residual(y: Array, y_s: Array, y_t: Array, current: Array, cable: Cabl
 
     Returns:
         (6,) residual: compatibility F1..F3 (1/s), then momentum F4..F6 (N/m).
+        Also broadcasts over leading axes.
     """
-    T, vt, vp = y[0], y[4], y[5]
-    vel = y[1:4]
-    D = cable_frame(vt, vp)
-    e = cable.strain(T)
-    e_t = cable.strain(y_t[0])
-    w_s = cable_rotation_vector(vp, y_s[4], y_s[5])
-    w_t = cable_rotation_vector(vp, y_t[4], y_t[5])
-
-    compat = y_s[1:4] + jnp.cross(w_s, vel) - jnp.stack(
-        [e_t, (1.0 + e) * y_t[5], -(1.0 + e) * jnp.cos(vp) * y_t[4]])
-
-    accel = y_t[1:4] + jnp.cross(w_t, vel)
-    rho, area = water.density, cable.area()
-    m = cable.mass_per_length
-    mass = jnp.stack([m + cable.Ca_tangential * rho * area,
-                      m + cable.Ca_normal * rho * area,
-                      m + cable.Ca_normal * rho * area])
-    w0 = cable.wet_weight(water)
-    q = D.T @ current - vel
-    stretch = jnp.sqrt(1.0 + e)
-    f_t = 0.5 * rho * jnp.pi * cable.diameter * cable.Cdt * smooth_abs(q[0]) * q[0] * stretch
-    q_perp = jnp.sqrt(q[1] ** 2 + q[2] ** 2 + SMOOTH_ABS_EPS**2)
-    f_nb = 0.5 * rho * cable.diameter * cable.Cdn * q_perp * q[1:3] * stretch
-    tension_force = jnp.stack([y_s[0], T * y_s[5], -T * jnp.cos(vp) * y_s[4]])
-    momentum = (mass * accel - tension_force - w0 * D[2, :]
-                - jnp.concatenate([f_t[None], f_nb]))
-    return jnp.concatenate([compat, momentum])
+    return residual_from_terms(node_terms(y, current, cable, water), y_s, y_t, cable, water)

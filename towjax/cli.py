@@ -549,6 +549,22 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return 0 if summary["n_ok"] > 0 else 1
 
 
+def cmd_cache(args: argparse.Namespace) -> int:
+    """``towjax cache [--clear]``."""
+    from towjax import _cache
+
+    where = towjax.compilation_cache_dir
+    if where is None:
+        print("compilation cache: off (TOWJAX_CACHE_DIR=off)")
+        return 0
+    if args.clear:
+        print(f"removed {_cache.clear(where)} files from {where}")
+        return 0
+    n, size = _cache.cache_size(where)
+    print(f"compilation cache: {where}\n  {n} entries, {size / 2**20:.1f} MiB")
+    return 0
+
+
 def controller_surface_main(argv: Sequence[str] | None = None) -> int:
     """``towjax controller-surface`` with ``argv`` (options only); the exit status."""
     return main(["controller-surface", *(sys.argv[1:] if argv is None else argv)])
@@ -665,6 +681,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "system.terminal.mass=520,540 (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=cmd_montecarlo)
+
+    p = sub.add_parser("cache", help="where compiled programs are kept; clear them",
+                       description="Print the persistent compilation cache's directory, "
+                       "its entries and size (TOWJAX_CACHE_DIR chooses it, "
+                       "TOWJAX_CACHE_DIR=off disables it); --clear deletes the entries.")
+    p.add_argument("--clear", action="store_true", help="delete the cached programs")
+    p.set_defaults(func=cmd_cache)
 
     from tuning.cli_tune import add_parser as add_tune_parser  # the design studies
 

@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from towjax.frames import skew
+from towjax.frames import cross, skew
+from towjax.linalg import matmul, matvec
 
 #: Velocity scale of smooth magnitudes (m/s): keeps gradients finite at rest.
 EPS_SPEED = 1e-6
@@ -36,9 +37,9 @@ def lift_coefficient(alpha: Array, aspect_ratio: Array, effectiveness: Array,
 _SPAN_X, _SPAN_W = (jnp.asarray(a) for a in np.polynomial.legendre.leggauss(4))
 
 
-def fin_load(chord, span, position, normal_axis: int, delta, effectiveness, cd0, oswald,
+def fin_load(chord, span, position, normal_axis, delta, effectiveness, cd0, oswald,
              stall_angle, nu_r: Array, density) -> Array:
-    """Lift and drag of one fin (6-vector about the body origin).
+    """Lift and drag of one fin, or the sum over several (6-vector about the body origin).
 
     At a point r on the fin the local velocity through the water is
     c = nu_r(linear) + omega x r; with c_n its component along the fin normal
@@ -52,14 +53,24 @@ def fin_load(chord, span, position, normal_axis: int, delta, effectiveness, cd0,
     along z for a vertical one). Without rotation this equals MODEL.md's single-point
     fin; with rotation it adds the fin's roll (and yaw/pitch) damping, which a
     single point at y = 0 misses entirely.
+
+    Several fins at once: every fin argument with a leading axis of fins (scalars
+    broadcast), ``normal_axis`` a sequence with one axis per fin; the loads are summed
+    (one vectorised evaluation, as the vehicle's equations use it).
     """
-    span_axis = 1 if normal_axis == 2 else 2
+    axes = np.atleast_1d(np.asarray(normal_axis, dtype=int))
+    n = axes.size
+    e_n = np.eye(3)[axes][:, None, :]  # (fins, 1, 3)
+    e_span = np.eye(3)[np.where(axes == 2, 1, 2)][:, None, :]
+    per_fin = lambda a: jnp.broadcast_to(jnp.asarray(a, dtype=float), (n,))[:, None]  # noqa: E731
+    chord, span, delta, effectiveness, cd0, oswald, stall_angle = (per_fin(a) for a in (
+        chord, span, delta, effectiveness, cd0, oswald, stall_angle))
+    position = jnp.broadcast_to(jnp.asarray(position, dtype=float), (n, 3))
     area = chord * span
     ar = span / chord
-    e_span, e_x, e_n = (jnp.eye(3)[k] for k in (span_axis, 0, normal_axis))
-    points = position[None, :] + (0.5 * span * _SPAN_X)[:, None] * e_span
-    c = nu_r[None, :3] + jnp.cross(nu_r[None, 3:], points)
-    cx, cn = c[:, 0], c[:, normal_axis]
+    points = position[:, None, :] + (0.5 * span * _SPAN_X)[..., None] * e_span  # (fins, 4, 3)
+    c = nu_r[:3] + cross(nu_r[3:], points)
+    cx, cn = c[..., 0], jnp.sum(c * e_n, axis=-1)
     speed2 = cx * cx + cn * cn + EPS_SPEED**2
     speed = jnp.sqrt(speed2)
     alpha = delta + jnp.arctan2(cn, cx)
@@ -68,8 +79,9 @@ def fin_load(chord, span, position, normal_axis: int, delta, effectiveness, cd0,
     q_area = 0.5 * density * speed2 * area * 0.5 * _SPAN_W  # strip areas sum to the fin's
     f_x = q_area * (cl * cn - cd * cx) / speed
     f_n = q_area * (-cl * cx - cd * cn) / speed
-    force = f_x[:, None] * e_x + f_n[:, None] * e_n
-    return jnp.concatenate([jnp.sum(force, axis=0), jnp.sum(jnp.cross(points, force), axis=0)])
+    force = f_x[..., None] * np.eye(3)[0] + f_n[..., None] * e_n
+    return jnp.concatenate([jnp.sum(force, axis=(0, 1)),
+                            jnp.sum(cross(points, force), axis=(0, 1))])
 
 
 def hull_load(length, diameter, axial_cd, crossflow_cd, nu_r: Array, density) -> Array:
@@ -91,20 +103,20 @@ def hull_load(length, diameter, axial_cd, crossflow_cd, nu_r: Array, density) ->
 
 def restoring_load(weight, buoyancy, cg: Array, cb: Array, E: Array) -> Array:
     """Weight W at r_G and buoyancy B at r_B: (0, 0, W) and (0, 0, -B) rotated into body axes."""
-    fw = E @ jnp.array([0.0, 0.0, 1.0]) * weight
-    fb = -E @ jnp.array([0.0, 0.0, 1.0]) * buoyancy
-    return jnp.concatenate([fw + fb, jnp.cross(cg, fw) + jnp.cross(cb, fb)])
+    fw = E[:, 2] * weight  # E (0, 0, 1)
+    fb = -E[:, 2] * buoyancy
+    return jnp.concatenate([fw + fb, cross(cg, fw) + cross(cb, fb)])
 
 
 def point_load(force_body: Array, point: Array) -> Array:
     """A force (body axes) applied at ``point``: (F, r x F)."""
-    return jnp.concatenate([force_body, jnp.cross(point, force_body)])
+    return jnp.concatenate([force_body, cross(point, force_body)])
 
 
 def rigid_body_mass(mass, cg: Array, inertia_cg: Array) -> Array:
     """M_RB about the body origin for mass m, CG r_G and inertia tensor about the CG."""
     S = skew(cg)
-    inertia_o = inertia_cg - mass * S @ S
+    inertia_o = inertia_cg - mass * matmul(S, S)
     return jnp.block([[mass * jnp.eye(3), -mass * S], [mass * S, inertia_o]])
 
 
@@ -113,15 +125,15 @@ def coriolis_force(M: Array, nu: Array) -> Array:
     (nu2 x a, nu2 x b + nu1 x a) with (a, b) = M nu. For M_RB this is the left side of the
     paper's Eqs. 5-10 beyond M nu_dot; for M_A (with nu_r) it carries the Munk moment.
     nu^T C(nu) nu = 0 identically."""
-    ab = M @ nu
+    ab = matvec(M, nu)
     a, b = ab[:3], ab[3:]
     nu1, nu2 = nu[:3], nu[3:]
-    return jnp.concatenate([jnp.cross(nu2, a), jnp.cross(nu2, b) + jnp.cross(nu1, a)])
+    return jnp.concatenate([cross(nu2, a), cross(nu2, b) + cross(nu1, a)])
 
 
 def coriolis_matrix(M: Array, nu: Array) -> Array:
     """C(nu) of :func:`coriolis_force` as a matrix (skew-symmetric for symmetric M)."""
-    ab = M @ nu
+    ab = matvec(M, nu)
     Sa, Sb = skew(ab[:3]), skew(ab[3:])
     return jnp.block([[jnp.zeros((3, 3)), -Sa], [-Sa, -Sb]])
 
@@ -177,7 +189,7 @@ def plate_added_mass(added_mass: Array, direction: Array) -> Array:
     """sum_k a_k g_k g_k^T: the 6x6 added mass of strips a_k (kg) moving along g_k."""
     a = jnp.atleast_1d(added_mass)
     g = jnp.atleast_2d(direction)
-    return jnp.einsum("k,ki,kj->ij", a, g, g)
+    return jnp.sum(a[:, None, None] * g[:, :, None] * g[:, None, :], axis=0)
 
 
 def hull_sections(length: Array, profile: str = "cylinder") -> tuple[Array, Array, Array]:

@@ -107,6 +107,19 @@ class BlockFactor:
     last_inv_diag: Array
 
 
+def zero_factor(n: int, m: int) -> BlockFactor:
+    """A factor of zeros with the shapes of a system of N uniform 6x6 blocks and a last
+    block of size m (a placeholder for a loop's carry, never solved with)."""
+    z = jnp.zeros((n, 6, 6))
+    return BlockFactor(z, z, z, jnp.zeros((m, 6)), jnp.zeros((m, m)))
+
+
+def placeholder_factor(y: Array, z: Array) -> BlockFactor:
+    """:func:`zero_factor` for the step with node unknowns ``y`` (N+1, 6) and terminal
+    unknowns ``z`` (n_b,) (see :func:`towjax.system.to_solver_layout`)."""
+    return zero_factor(y.shape[-2] - 1, 6 + z.shape[-1])
+
+
 def factor(mat: BlockTridiagonal) -> BlockFactor:
     """Block LU factorisation, forward sweep in one ``lax.scan``."""
 

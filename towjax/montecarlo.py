@@ -49,6 +49,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from towjax import metrics as _metrics
+from towjax._xla import RUN_COMPILE_OPTIONS
 from towjax.currents import GaussMarkovCurrent, SumCurrent
 from towjax.errors import ConfigError
 from towjax.results import OK, STATUS_TEXT
@@ -478,7 +479,7 @@ def _compiled(spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple):
         fn = jax.shard_map(fn, mesh=mesh, in_specs=(rep,) * 6 + (P(MESH_AXIS), P(MESH_AXIS)),
                            out_specs=P(MESH_AXIS), check_vma=False)
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
+    compiled = jax.jit(fn).lower(*args).compile(RUN_COMPILE_OPTIONS)
     _COMPILED[sig] = compiled
     return compiled, time.perf_counter() - t0
 

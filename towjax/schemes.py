@@ -40,6 +40,11 @@ class BoxScheme:
     def weights(self) -> tuple[float, ...]:
         return (0.5, 0.5)
 
+    def known_levels(self) -> tuple[bool, ...]:
+        """Which evaluation levels do not depend on the new level (their terms are
+        evaluated once per step, not at every Newton iterate)."""
+        return (True, False)
+
     def levels(self, y_old: Array, ydot_old: Array, y_new: Array, inv_dt: Array
                ) -> tuple[tuple[Array, ...], Array]:
         """(Y at each evaluation level, the time derivative used at all levels)."""
@@ -81,6 +86,9 @@ class GeneralizedAlpha:
 
     def weights(self) -> tuple[float, ...]:
         return (1.0,)
+
+    def known_levels(self) -> tuple[bool, ...]:
+        return (False,)
 
     def levels(self, y_old: Array, ydot_old: Array, y_new: Array, inv_dt: Array
                ) -> tuple[tuple[Array, ...], Array]:

@@ -16,8 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
+from towjax._xla import RUN_COMPILE_OPTIONS
 from towjax.errors import ConfigError
-from towjax.linalg import BlockFactor, factor
+from towjax.linalg import BlockFactor, placeholder_factor
 from towjax.results import NON_FINITE, NOT_CONVERGED, OK, SLACK, Results  # noqa: F401
 from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
@@ -28,9 +29,10 @@ from towjax.system import (
     State,
     StepContext,
     TowSystem,
+    known_levels,
     node_positions,
+    prepared,
     step_equations,
-    step_jacobian,
 )
 from towjax.validation import validate_inputs, validate_system
 
@@ -43,9 +45,28 @@ def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array,
         old.positions))(times)
     body = system.terminal.body_position(old.z, old.positions[0])
     body_currents = jax.vmap(lambda t: system.current.velocity(body, t))(times)
+    u = jax.vmap(inputs.at)(times)
     return StepContext(old=old, inv_dt=1.0 / dt, ship_velocity=system.ship.velocity(old.time + dt),
-                       currents=currents, body_currents=body_currents,
-                       inputs=jax.vmap(inputs.at)(times))
+                       currents=currents, body_currents=body_currents, inputs=u,
+                       known=known_levels(system, scheme, old, currents, body_currents, u))
+
+
+def _finish(scheme: Scheme, system: TowSystem, old: State, dt: Array, ship_velocity: Array,
+            y: Array, z: Array, converged: Array) -> tuple[State, dict]:
+    """The new state from the solved unknowns (rates, positions) and the step's status."""
+    S_old, S_new = system.ship.velocity(old.time), ship_velocity
+    ship_pos = old.ship_position + 0.5 * dt * (S_old + S_new)
+    new = State(time=old.time + dt, y=y, ydot=scheme.new_rate(old.y, old.ydot, y, 1.0 / dt),
+                z=z, zdot=scheme.new_rate(old.z, old.zdot, z, 1.0 / dt),
+                positions=node_positions(system.cable, y, ship_pos), ship_position=ship_pos)
+    finite = jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
+    t_min = jnp.min(y[:, 0])
+    # A slack cable is the usual reason a step fails: report it as such.
+    status = jnp.where(~finite, NON_FINITE,
+                       jnp.where(t_min <= 0.0, SLACK,
+                                 jnp.where(~converged, NOT_CONVERGED, OK)))
+    return new, dict(status=status, min_tension=t_min,
+                     min_tension_node=jnp.argmin(y[:, 0]).astype(jnp.int32))
 
 
 def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scales,
@@ -56,28 +77,18 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
     Returns the new state, step statistics and the Newton factorisation (to be
     passed to the next step when Jacobians are reused).
     """
-    ctx = _step_context(system, scheme, old, dt, inputs)
     y_sc = scales.y()
     z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
+
+    ctx = _step_context(system, scheme, old, dt, inputs)
     # Predictor: linear extrapolation with the carried rates.
     res = implicit_solve(*step_equations(scheme), (system, ctx, scales),
                          (old.y + dt * old.ydot) / y_sc, (old.z + dt * old.zdot) / z_sc, options,
                          factor, have_factor)
-    y, z = res.y * y_sc, res.z * z_sc
-    S_old, S_new = system.ship.velocity(old.time), ctx.ship_velocity
-    ship_pos = old.ship_position + 0.5 * dt * (S_old + S_new)
-    new = State(time=old.time + dt, y=y, ydot=scheme.new_rate(old.y, old.ydot, y, 1.0 / dt),
-                z=z, zdot=scheme.new_rate(old.z, old.zdot, z, 1.0 / dt),
-                positions=node_positions(system.cable, y, ship_pos), ship_position=ship_pos)
-    finite = jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
-    t_min = jnp.min(y[:, 0])
-    # A slack cable is the usual reason a step fails: report it as such.
-    status = jnp.where(~finite, NON_FINITE,
-                       jnp.where(t_min <= 0.0, SLACK,
-                                 jnp.where(~res.converged, NOT_CONVERGED, OK)))
-    stats = dict(iterations=res.iterations.astype(jnp.int32), residual=res.residual,
-                 factorizations=res.factorizations, status=status, min_tension=t_min,
-                 min_tension_node=jnp.argmin(y[:, 0]).astype(jnp.int32))
+    new, stats = _finish(scheme, system, old, dt, ctx.ship_velocity, res.y * y_sc,
+                         res.z * z_sc, res.converged)
+    stats.update(iterations=res.iterations.astype(jnp.int32), residual=res.residual,
+                 factorizations=res.factorizations)
     return new, stats, res.factor
 
 
@@ -99,6 +110,8 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
     deflections) with shape (n_out, every, ...); the run's status code and the first
     failure's data.
     """
+    system = prepared(system)
+
     def one(carry, k):
         old, fac, have_fac, status, fail, ctrl = carry
         if loop is None:
@@ -107,6 +120,15 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
             step_inputs = Schedule.constant(ctrl[1])
         new, st, fac = step(system, scheme, options, scales, old, dt, step_inputs, fac,
                             have_fac)
+        status, fail, new, ctrl = _record(system, loop, state0.time, dt, k, status, fail, old,
+                                          new, st, ctrl)
+        have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
+        return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
+                                                           st["factorizations"], ctrl[1])
+
+    def _record(system, loop, t0, dt, k, status, fail, old, new, st, ctrl):
+        """The run's status and first failure, the state frozen after a failure, and
+        (closed loop: the paper's flow chart, steps 6-8) measure, errors, deflections."""
         bad = (status == OK) & (st["status"] != OK)
         fail = jax.tree_util.tree_map(
             lambda f, v: jnp.where(bad, v, f), fail,
@@ -116,13 +138,11 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
         # After a failure the state is frozen (outputs stay finite and flagged).
         keep = status != OK
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), old, new)
-        new = dataclasses.replace(new, time=state0.time + (k + 1) * dt)  # no round-off drift
-        have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
-        if loop is not None:  # paper's flow chart, steps 6-8: measure, errors, deflections
+        new = dataclasses.replace(new, time=t0 + (k + 1) * dt)  # no round-off drift
+        if loop is not None:
             meas = system.terminal.measure(new.z, new.positions[0])
             ctrl = loop.update(ctrl[0], new.time, dt, meas)
-        return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
-                                                           st["factorizations"], ctrl[1])
+        return status, fail, new, ctrl
 
     def chunk(carry, k):
         carry, stats = lax.scan(one, carry, k * every + jnp.arange(every))
@@ -134,8 +154,7 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
         chunk = jax.checkpoint(chunk)
     fail0 = dict(time=jnp.zeros(()), residual=jnp.zeros(()), iterations=jnp.int32(0),
                  node=jnp.int32(0), tension=jnp.zeros(()))
-    fac0 = jax.eval_shape(lambda: factor_of(system, scheme, scales, state0, dt, inputs))
-    fac0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), fac0)
+    fac0 = placeholder_factor(state0.y, state0.z)
     if loop is None:
         ctrl0 = (jnp.zeros(0), inputs.at(state0.time))
     else:
@@ -146,15 +165,28 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
     return states, stats, status, fail
 
 
-_run = jax.jit(rollout, static_argnames=("scheme", "n_out", "every", "progress", "checkpoint"))
+_run = jax.jit(rollout, static_argnames=("scheme", "n_out", "every", "progress", "checkpoint"),
+               compiler_options=RUN_COMPILE_OPTIONS)
+
+#: Compiled runs of this process, by the structure and shapes of their arguments.
+_COMPILED: dict = {}
 
 
-def factor_of(system: TowSystem, scheme: Scheme, scales: Scales, old: State, dt: Array,
-              inputs: Schedule) -> BlockFactor:
-    """Factorised step Jacobian at the predictor of the step from ``old`` (shape template)."""
-    ctx = _step_context(system, scheme, old, dt, inputs)
-    z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
-    return factor(step_jacobian(old.y / scales.y(), old.z / z_sc, system, scheme, ctx, scales))
+def _compiled_run(args: tuple, kw: dict):
+    """The compiled :func:`rollout` for ``args`` (compiled once per process for each
+    structure and set of shapes; across processes the persistent compilation cache
+    serves it) and the seconds its compilation took here (0 when reused)."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    sig = (tuple(sorted(kw.items())), treedef,
+           tuple((jnp.shape(x), jnp.result_type(x), bool(getattr(x, "weak_type", False)))
+                 for x in leaves))
+    hit = _COMPILED.get(sig)
+    if hit is not None:
+        return hit, 0.0
+    t0 = _time.perf_counter()
+    compiled = _run.lower(*args, **kw).compile()
+    _COMPILED[sig] = compiled
+    return compiled, _time.perf_counter() - t0
 
 
 def progress_bar(k: int, n: int, text: str) -> None:
@@ -226,8 +258,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     args = (system, state0, initial.scales, jnp.asarray(dt), inputs, options, loop)
     kw = dict(scheme=scheme, n_out=n_out, every=every, progress=progress)
 
-    t0 = _time.perf_counter()
-    compiled = _run.lower(*args, **kw).compile()
+    compiled, compile_s = _compiled_run(args, kw)
     t1 = _time.perf_counter()
     states, stats, status, fail = compiled(*args)
     jax.block_until_ready(states)
@@ -259,7 +290,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         newton_iterations=np.asarray(stats[0]).reshape(-1),
         newton_residual=np.asarray(stats[1]).reshape(-1),
         factorizations=np.asarray(stats[2]).reshape(-1),
-        status=status, failure=failure, compile_s=t1 - t0, run_s=t2 - t1)
+        status=status, failure=failure, compile_s=compile_s, run_s=t2 - t1)
     if raise_on_failure:
         res.raise_for_status()
     return res

@@ -15,6 +15,7 @@ Two variants share one loop:
 import dataclasses
 from collections.abc import Callable
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +23,7 @@ import numpy as np
 from jax import Array, lax
 
 from towjax import linalg
-from towjax.system import from_solver_layout
+from towjax.system import from_solver_layout, to_solver_layout
 
 
 @jax.tree_util.register_dataclass
@@ -89,78 +90,108 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
             ``have_factor``.
         member_jacobian: with ``options.batch_axis`` only: (i, y, z) -> the Jacobian of
             batch member ``i`` at its (y, z), computed once, not per member (see
-            :func:`_batched_loop`); None: every member evaluates ``jacobian``.
+            :func:`_episodes`); None: every member evaluates ``jacobian``.
 
     The loop stops at convergence, at ``max_iterations``, or on a non-finite residual.
     """
-    rhs, rhs_last = residual(y_guess, z_guess)
-    res0 = _norm(rhs, rhs_last)
-    hist0 = jnp.full(options.max_iterations + 1, jnp.nan).at[0].set(res0)
     if factor is None:  # a placeholder with the right shapes (never used unrefreshed)
-        factor = jax.eval_shape(lambda: linalg.factor(jacobian(y_guess, z_guess)))
-        factor = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), factor)
+        factor = linalg.placeholder_factor(y_guess, z_guess)
         have_factor = False
     refresh0 = jnp.logical_not(jnp.asarray(have_factor)) | (not options.reuse_jacobian)
-
-    c0 = (y_guess, z_guess, rhs, rhs_last, res0, jnp.int32(0), jnp.int32(0), refresh0, hist0)
-    if options.batch_axis is not None:
-        (y, z, _, _, res, it, nfac, _, hist), fac = _batched_loop(residual, jacobian, options,
-                                                                   c0, factor, member_jacobian)
-    else:
-        def body(c):
-            s, fac = c
-            fac = lax.cond(s[7], lambda: linalg.factor(jacobian(s[0], s[1])), lambda: fac)
-            return _update(residual, options, s, fac), fac
-
-        (y, z, _, _, res, it, nfac, _, hist), fac = lax.while_loop(
-            lambda c: _active(options, c[0]), body, (c0, factor))
-    return NewtonResult(y, z, it, nfac, res, (res <= options.tol) & jnp.isfinite(res), hist, fac)
+    # The residual has the layout of the unknowns (a square system).
+    rhs0, rhs_last0 = to_solver_layout(jnp.zeros_like(y_guess), jnp.zeros_like(z_guess))
+    zero = jnp.int32(0)
+    s0 = _Iterate(y=y_guess, z=z_guess, rhs=rhs0, rhs_last=rhs_last0,
+                  res=jnp.asarray(jnp.inf), y_try=y_guess, z_try=z_guess,
+                  pending=jnp.bool_(True), fresh=jnp.bool_(False), refresh=refresh0, it=zero,
+                  nfac=zero, hist=jnp.full(options.max_iterations + 1, jnp.nan))
+    s, fac = _newton_loop(residual, jacobian, options, s0, factor, member_jacobian)
+    return NewtonResult(s.y, s.z, s.it, s.nfac, s.res, (s.res <= options.tol)
+                        & jnp.isfinite(s.res), s.hist, fac)
 
 
-def _active(options: NewtonOptions, s) -> Array:
-    """The loop state ``s`` still iterates: not converged, under the cap, finite."""
-    res, it = s[4], s[5]
-    return (res > options.tol) & (it < options.max_iterations) & jnp.isfinite(res)
+class _Iterate(NamedTuple):
+    """The state of the Newton loop (scaled unknowns, solver-layout residuals)."""
+
+    y: Array  # the accepted iterate
+    z: Array
+    rhs: Array  # its residual
+    rhs_last: Array
+    res: Array  # its max |residual| (inf before the guess is evaluated)
+    y_try: Array  # a trial point, to be evaluated when ``pending``
+    z_try: Array
+    pending: Array  # bool
+    fresh: Array  # bool: the trial comes from a factor formed at the accepted iterate
+    refresh: Array  # bool: a new factor is due before the next update
+    it: Array  # Newton updates (trials) so far
+    nfac: Array  # Jacobians formed and factored
+    hist: Array  # accepted max |residual| after each update
 
 
-def _update(residual: Callable, options: NewtonOptions, s, fac: linalg.BlockFactor):
-    """One Newton update of the loop state ``s`` = (y, z, rhs, rhs_last, res, it, nfac,
-    refresh, hist) with the factor ``fac``; ``refresh`` says that ``fac`` was formed at
-    this iterate (else it is a carried, chord factor)."""
-    y, z, rhs, rhs_last, res, it, nfac, refresh, hist = s
-    dx, dx_last = linalg.solve(fac, rhs, rhs_last)
-    dy, dz = from_solver_layout(dx, dx_last)
-    y1, z1 = y - dy, z - dz
-    rhs1, rhs_last1 = residual(y1, z1)
+def _active(options: NewtonOptions, s: _Iterate) -> Array:
+    """The accepted iterate is not converged, the cap is not reached, it is finite."""
+    return (s.res > options.tol) & (s.it < options.max_iterations) & jnp.isfinite(s.res)
+
+
+def _maybe(pred: Array, fn: Callable, x):
+    """``fn(x)`` if ``pred`` else ``x``, as a loop of zero or one iterations: XLA updates a
+    loop's carry in place, where a ``lax.cond`` would copy ``x`` (the carried factor,
+    ~80 kB at N = 100) whenever it is kept."""
+    return lax.while_loop(lambda c: c[1], lambda c: (fn(c[0]), jnp.zeros_like(c[1])),
+                          (x, jnp.asarray(pred)))[0]
+
+
+def _evaluate(residual: Callable, options: NewtonOptions, s: _Iterate) -> _Iterate:
+    """Evaluate the pending trial; accept it, or reject it (a stale factor made things
+    worse: keep the iterate, refactor); decide whether the next update needs a new
+    factor (the contraction was poorer than ``refresh_ratio``)."""
+    rhs1, rhs_last1 = residual(s.y_try, s.z_try)
     res1 = _norm(rhs1, rhs_last1)
-    # A stale factor that makes things worse: reject the iterate, refactor.
-    reject = ~refresh & ~(res1 < res)
-    pick = lambda a, b: jnp.where(reject, a, b)  # noqa: E731
-    y, z, rhs, rhs_last, res_new = (pick(y, y1), pick(z, z1), pick(rhs, rhs1),
-                                    pick(rhs_last, rhs_last1), pick(res, res1))
-    refresh_next = reject | (res_new > options.refresh_ratio * res) | (
-        not options.reuse_jacobian)
-    return (y, z, rhs, rhs_last, res_new, it + 1, nfac + refresh.astype(jnp.int32),
-            refresh_next, jnp.where(jnp.arange(hist.shape[0]) == it + 1, res_new, hist))
+    first = s.it == 0
+    accept = first | s.fresh | (res1 < s.res)
+    pick = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
+    res_new = pick(res1, s.res)
+    refresh = jnp.where(first, s.refresh, ~accept | (res_new > options.refresh_ratio * s.res)
+                        | (not options.reuse_jacobian))
+    return s._replace(y=pick(s.y_try, s.y), z=pick(s.z_try, s.z), rhs=pick(rhs1, s.rhs),
+                      rhs_last=pick(rhs_last1, s.rhs_last), res=res_new, pending=jnp.bool_(False),
+                      refresh=refresh,
+                      hist=jnp.where(jnp.arange(s.hist.shape[0]) == s.it, res_new, s.hist))
 
 
-def _batched_loop(residual: Callable, jacobian: Callable, options: NewtonOptions, s0,
-                  factor: linalg.BlockFactor, member_jacobian: Callable | None = None):
-    """The Newton loop of one member of a ``vmap`` over ``options.batch_axis``: the same
-    updates as the unbatched loop, with the Jacobian out of the updates' loop body.
+def _propose(s: _Iterate, fac: linalg.BlockFactor, fresh) -> _Iterate:
+    """A Newton update from the accepted iterate with the factor ``fac``: the next trial."""
+    dy, dz = from_solver_layout(*linalg.solve(fac, s.rhs, s.rhs_last))
+    return s._replace(y_try=s.y - dy, z_try=s.z - dz, pending=jnp.bool_(True),
+                      fresh=jnp.asarray(fresh), it=s.it + 1)
 
-    With ``member_jacobian``, a refresh forms the Jacobian of each member that asked for
-    one, one member at a time, as an unbatched computation (the member's unknowns and
-    parameters are gathered from the batch): a refresh costs what it costs unbatched,
-    not a Jacobian for every member of the batch (on a CPU a batched Jacobian and
-    factorisation cost 0.7-1.0x B unbatched ones at B = 8-32, while a refresh is
-    usually wanted by one member; docs/monte-carlo.md).
+
+def _newton_loop(residual: Callable, jacobian: Callable, options: NewtonOptions, s0: _Iterate,
+                 factor: linalg.BlockFactor, member_jacobian: Callable | None = None):
+    """The Newton loop: chord updates with the carried factor while they contract well,
+    and, when they do not, a new factor at the accepted iterate.
+
+    The program holds one residual evaluation, one Jacobian and two solves: an inner
+    loop evaluates trials and proposes chord updates until converged or a refresh is
+    due; an outer loop refreshes and proposes from the new factor. The carried factor
+    is never the result of a conditional (see :func:`_maybe`).
+
+    Under ``vmap`` (``options.batch_axis`` set) the members' refreshes are decided
+    together; with ``member_jacobian``, a refresh forms the Jacobian of each member
+    that asked for one, one member at a time, as an unbatched computation (the
+    member's unknowns and parameters are gathered from the batch): a refresh costs
+    what it costs unbatched, not a Jacobian for every member of the batch (on a CPU a
+    batched Jacobian and factorisation cost 0.7-1.0x B unbatched ones at B = 8-32,
+    while a refresh is usually wanted by one member; docs/monte-carlo.md).
     """
     axis = options.batch_axis
 
+    def refresh_one(s, fac, need):
+        return _maybe(need, lambda f: linalg.factor(jacobian(s.y, s.z)), fac)
+
     def refresh_batch(s, fac, need):
         new = lax.cond(lax.psum(need.astype(jnp.int32), axis) > 0,
-                       lambda: linalg.factor(jacobian(s[0], s[1])), lambda: fac)
+                       lambda: linalg.factor(jacobian(s.y, s.z)), lambda: fac)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(need, a, b), new, fac)
 
     def refresh_members(s, fac, need):
@@ -169,7 +200,7 @@ def _batched_loop(residual: Callable, jacobian: Callable, options: NewtonOptions
         def one(c):
             pending, fac = c
             i = lax.pmin(jnp.where(pending, lane, jnp.iinfo(jnp.int32).max), axis)
-            y_i, z_i = (lax.all_gather(v, axis)[i] for v in (s[0], s[1]))
+            y_i, z_i = (lax.all_gather(v, axis)[i] for v in (s.y, s.z))
             new = linalg.factor(member_jacobian(i, y_i, z_i))  # unbatched: once
             mine = lane == i
             fac = jax.tree_util.tree_map(lambda a, b: jnp.where(mine, a, b), new, fac)
@@ -182,22 +213,28 @@ def _batched_loop(residual: Callable, jacobian: Callable, options: NewtonOptions
             lambda c: lax.psum(c[0].astype(jnp.int32), axis) > 0, one, (need, fac))[1],
             lambda: fac)
 
+    if axis is None:
+        refresh = refresh_one
+    else:
+        refresh = refresh_batch if member_jacobian is None else refresh_members
+
+    def chord(s, fac):
+        def body(s):
+            s = _evaluate(residual, options, s)
+            return _maybe(_active(options, s) & ~s.refresh,
+                          lambda s: _propose(s, fac, False), s)
+
+        return lax.while_loop(lambda s: s.pending, body, s)
+
     def episode(c):
         s, fac = c
-        # The members due for a refresh get a new factor ...
-        need = _active(options, s) & s[7]
-        fac = (refresh_batch if member_jacobian is None else refresh_members)(s, fac, need)
+        need = _active(options, s) & s.refresh
+        fac = refresh(s, fac, need)
+        s = _propose(s._replace(nfac=s.nfac + need.astype(jnp.int32)), fac, True)
+        return chord(s, fac), fac
 
-        # ... then updates with it until converged or the next refresh is due.
-        def more(sf):
-            return _active(options, sf[0]) & (~sf[0][7] | sf[1])
-
-        s, _ = lax.while_loop(more, lambda sf: (_update(residual, options, sf[0], fac),
-                                                    jnp.zeros_like(sf[1])),
-                              (s, need))
-        return s, fac
-
-    return lax.while_loop(lambda c: _active(options, c[0]), episode, (s0, factor))
+    return lax.while_loop(lambda c: _active(options, c[0]), episode,
+                          (chord(s0, factor), factor))
 
 
 def _member_of(tree, i: Array, axis: str):
@@ -271,8 +308,7 @@ def implicit_solve(residual: Callable, jacobian: Callable, params, y_guess: Arra
         params: a PyTree of everything the residual depends on (system, step context, ...).
     """
     if factor is None:  # a placeholder with the right shapes (never used unrefreshed)
-        factor = jax.eval_shape(lambda: linalg.factor(jacobian(y_guess, z_guess, params)))
-        factor = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), factor)
+        factor = linalg.placeholder_factor(y_guess, z_guess)
         have_factor = False
     return _implicit(residual, jacobian, options, params, y_guess, z_guess, factor,
                      jnp.asarray(have_factor))

@@ -33,7 +33,9 @@ from towjax.system import (
     State,
     StepContext,
     TowSystem,
+    no_known_levels,
     node_positions,
+    prepared,
     step_equations,
 )
 from towjax.validation import validate_inputs, validate_system
@@ -111,13 +113,15 @@ def _context(system: TowSystem, scheme: Scheme, old: State, inputs: Array) -> St
         old=old, inv_dt=jnp.zeros(()), ship_velocity=system.ship.velocity(t),
         currents=jnp.broadcast_to(currents, (n_lev, *currents.shape)),
         body_currents=jnp.broadcast_to(body_current, (n_lev, 3)),
-        inputs=jnp.broadcast_to(inputs, (n_lev, *inputs.shape)))
+        inputs=jnp.broadcast_to(inputs, (n_lev, *inputs.shape)),
+        known=no_known_levels(system, old))
 
 
 @partial(jax.jit, static_argnames=("scheme",))
 def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, scheme: Scheme,
            options: NewtonOptions):
     """Newton on the discrete steady equations from ``guess``; returns (state, result)."""
+    system = prepared(system)
     ctx = _context(system, scheme, guess, inputs)
     z_scale, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
 
@@ -129,9 +133,55 @@ def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, schem
     return state, res
 
 
+def _shooting_pass(system: TowSystem, body_position: Array, inputs: Array):
+    """The terminal's equilibrium in the current at ``body_position`` (m, earth frame),
+    then shooting from the body to the ship; returns (T0, z, rows (N+1, 6) of
+    (T, vt, vp, R relative to the body), the body position this puts under the ship)."""
+    t0 = jnp.zeros(())
+    S = system.ship.velocity(t0)
+    T0, vt0, vp0, z = system.terminal.steady_end(
+        S, system.current.velocity(body_position, t0), inputs, system.water)
+    rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)
+    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
+    return T0, z, rel, ship_pos - rel[-1, 3:6]
+
+
+def _guess(system: TowSystem, rel: Array, z: Array) -> tuple[State, Scales]:
+    """The polish's first guess from the shooting rows, and the Newton scales."""
+    t0 = jnp.zeros(())
+    S = system.ship.velocity(t0)
+    nodes = rel[:, :3]
+    D = jax.vmap(cable_frame)(nodes[:, 1], nodes[:, 2])
+    vel = jnp.einsum("nij,i->nj", D, S)
+    y = jnp.concatenate([nodes[:, :1], vel, nodes[:, 1:3]], axis=1)
+    # The scales only condition Newton: no derivatives through them.
+    scales = Scales(tension_ref=lax.stop_gradient(jnp.max(nodes[:, 0])),
+                    speed_ref=lax.stop_gradient(jnp.maximum(jnp.linalg.norm(S), 1.0)))
+    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
+    state = State(time=t0, y=y, ydot=jnp.zeros_like(y), z=z, zdot=jnp.zeros_like(z),
+                  positions=node_positions(system.cable, y, ship_pos), ship_position=ship_pos)
+    return state, scales
+
+
 @jax.jit
-def _steady_end(system: TowSystem, ship_velocity, current, inputs):
-    return system.terminal.steady_end(ship_velocity, current, inputs, system.water)
+def _first_guess(system: TowSystem, body_position: Array, inputs: Array):
+    """One shooting pass and the guess it gives, as one compiled program; also how far
+    the body moved (m) and the smallest tension on the way (N)."""
+    T0, z, rel, new_body = _shooting_pass(system, body_position, inputs)
+    state, scales = _guess(system, rel, z)
+    moved = jnp.max(jnp.abs(new_body - body_position))
+    tension = rel[:, 0]
+    j = jnp.argmin(jnp.where(jnp.isfinite(tension), tension, -jnp.inf))
+    t_min = jnp.where(jnp.all(jnp.isfinite(rel[:, :3])), tension[j], jnp.nan)
+    return state, scales, new_body, moved, T0, j, t_min
+
+
+@jax.jit
+def _current_change(system: TowSystem, a: Array, b: Array) -> Array:
+    """max |current(a) - current(b)| over node positions a, b (N+1, 3), m/s, at t = 0."""
+    def at(p):
+        return jax.vmap(lambda r: system.current.velocity(r, jnp.zeros(())))(p)
+    return jnp.max(jnp.abs(at(a) - at(b)))
 
 
 def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
@@ -158,51 +208,30 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)
-    t0 = jnp.zeros(())
-    inputs = as_schedule(inputs).at(t0)
-    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
-    S = system.ship.velocity(t0)
-    cable = system.cable
-
-    body_pos = ship_pos
+    inputs = as_schedule(inputs).at(jnp.zeros(()))
+    body_pos = jnp.asarray(system.ship.start_position, dtype=float)
     for _ in range(max_passes):  # fixed point on the body position (currents vary in space)
-        T0, vt0, vp0, z = _steady_end(system, S, system.current.velocity(body_pos, t0), inputs)
+        state, scales, body_pos, moved, T0, j, t_min = _first_guess(system, body_pos, inputs)
         if not float(T0) > 0.0:
             raise SlackCableError(0.0, 0, float(T0))
-        rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)
-        new_body = ship_pos - rel[-1, 3:6]
-        moved = float(jnp.max(jnp.abs(new_body - body_pos)))
-        body_pos = new_body
-        if moved < 1e-9:
+        if float(moved) < 1e-9:
             break
-    nodes = rel[:, :3]
-    if not np.all(np.isfinite(np.asarray(nodes))) or float(jnp.min(nodes[:, 0])) <= 0.0:
-        j = int(jnp.argmin(jnp.where(jnp.isfinite(nodes[:, 0]), nodes[:, 0], -jnp.inf)))
-        raise SlackCableError(0.0, j, float(nodes[j, 0]))
-
-    D = jax.vmap(cable_frame)(nodes[:, 1], nodes[:, 2])
-    vel = jnp.einsum("nij,i->nj", D, S)
-    y = jnp.concatenate([nodes[:, :1], vel, nodes[:, 1:3]], axis=1)
-    scales = Scales(tension_ref=jnp.max(nodes[:, 0]),
-                    speed_ref=jnp.maximum(jnp.linalg.norm(S), 1.0))
-    state = State(time=t0, y=y, ydot=jnp.zeros_like(y), z=z, zdot=jnp.zeros_like(z),
-                  positions=node_positions(cable, y, ship_pos), ship_position=ship_pos)
-    def currents_at(p):
-        return jax.vmap(lambda r: system.current.velocity(r, t0))(p)
+    if not np.isfinite(float(t_min)) or float(t_min) <= 0.0:
+        raise SlackCableError(0.0, int(j), float(t_min))
 
     for _ in range(max_passes):
         new, res = polish(system, state, scales, inputs, scheme, options)
         if not bool(res.converged):
             raise ConvergenceError(0.0, float(res.residual), int(res.iterations),
                                    what="steady state")
-        change = float(jnp.max(jnp.abs(currents_at(new.positions)
-                                       - currents_at(state.positions))))
+        change = float(_current_change(system, new.positions, state.positions))
         state = new
         if change < 1e-13:  # the currents seen by the polish are those of its result
             break
-    if float(jnp.min(state.y[:, 0])) <= 0.0:
-        j = int(jnp.argmin(state.y[:, 0]))
-        raise SlackCableError(0.0, j, float(state.y[j, 0]))
+    tension = np.asarray(state.y[:, 0])
+    if tension.min() <= 0.0:
+        j = int(np.argmin(tension))
+        raise SlackCableError(0.0, j, float(tension[j]))
     return SteadyState(state=state, scales=scales, newton_iterations=res.iterations,
                        newton_residual=res.residual)
 
@@ -228,25 +257,11 @@ def steady_state_traced(system: TowSystem, inputs: Array | None = None, *,
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)
-    t0 = jnp.zeros(())
-    inputs = as_schedule(inputs).at(t0)
-    ship_pos = jnp.asarray(system.ship.start_position, dtype=float)
-    S = system.ship.velocity(t0)
-    body_pos = ship_pos
+    inputs = as_schedule(inputs).at(jnp.zeros(()))
+    body_pos = jnp.asarray(system.ship.start_position, dtype=float)
     for _ in range(passes):
-        T0, vt0, vp0, z = system.terminal.steady_end(
-            S, system.current.velocity(body_pos, t0), inputs, system.water)
-        rel = shoot(system, jnp.stack([T0, vt0, vp0]), jnp.zeros(3), S)
-        body_pos = ship_pos - rel[-1, 3:6]
-    nodes = rel[:, :3]
-    D = jax.vmap(cable_frame)(nodes[:, 1], nodes[:, 2])
-    vel = jnp.einsum("nij,i->nj", D, S)
-    y = jnp.concatenate([nodes[:, :1], vel, nodes[:, 1:3]], axis=1)
-    # The scales only condition Newton: no derivatives through them.
-    scales = Scales(tension_ref=lax.stop_gradient(jnp.max(nodes[:, 0])),
-                    speed_ref=lax.stop_gradient(jnp.maximum(jnp.linalg.norm(S), 1.0)))
-    state = State(time=t0, y=y, ydot=jnp.zeros_like(y), z=z, zdot=jnp.zeros_like(z),
-                  positions=node_positions(system.cable, y, ship_pos), ship_position=ship_pos)
+        T0, z, rel, body_pos = _shooting_pass(system, body_pos, inputs)
+    state, scales = _guess(system, rel, z)
     # The guess only steers Newton (and, for currents varying in space, sets where they
     # are sampled): no derivatives through the shooting.
     state = lax.stop_gradient(state)

@@ -26,9 +26,9 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from towjax.cable import Cable, cable_residual
+from towjax.cable import Cable, NodeTerms, node_terms, residual_from_terms
 from towjax.currents import UniformCurrent
-from towjax.frames import cable_frame, tangent
+from towjax.frames import angle_trig, cable_frame
 from towjax.linalg import BlockTridiagonal
 from towjax.schemes import Scheme
 from towjax.ship import ShipMotion
@@ -111,32 +111,119 @@ class StepContext:
     currents: Array  # (L, N+1, 3) water velocity at the nodes, per evaluation level
     body_currents: Array  # (L, 3) water velocity at the body, per evaluation level
     inputs: Array  # (L, n_inputs) terminal inputs (e.g. control deflections) per level
+    known: "KnownLevels"  # terms of the levels known before the solve (see known_levels)
+
+
+def prepared(system: TowSystem) -> TowSystem:
+    """The system with its terminal's derived properties evaluated once (the terminal's
+    ``prepared(water)``, if it has one): what a run's or a steady solve's equations use,
+    so that parameter-only quantities (a vehicle's volume, CG, inertia, added mass) are
+    not recomputed at every residual and Jacobian evaluation. The same equations; their
+    derivatives with respect to the parameters flow through this evaluation."""
+    prep = getattr(system.terminal, "prepared", None)
+    if prep is None:
+        return system
+    return dataclasses.replace(system, terminal=prep(system.water))
 
 
 def node_positions(cable: Cable, y: Array, ship_position: Array) -> Array:
     """R_j by the trapezoid rule from the ship: R_j = R_{j+1} - ds_j <(1+e) t> (m)."""
-    stretched = (1.0 + cable.strain(y[:, 0]))[:, None] * tangent(y[:, 4], y[:, 5])
+    ct, st, cp, sp = angle_trig(y[:, 4], y[:, 5])
+    stretched = (1.0 + cable.strain(y[:, 0]))[:, None] * jnp.stack([ct * cp, sp, -st * cp], -1)
     steps = cable.segment_lengths()[:, None] * 0.5 * (stretched[1:] + stretched[:-1])
     back = jnp.cumsum(steps[::-1], axis=0)[::-1]
     return ship_position[None, :] - jnp.concatenate([back, jnp.zeros((1, 3))], axis=0)
 
 
-def _segment_residual(yj, yj1, ctx_j, cable, water, scheme, ds, inv_dt, scales, steady):
-    """Scaled residual of one segment (the box average of F, MODEL.md Eq. 21)."""
-    ysc = scales.y()
-    yj, yj1 = yj * ysc, yj1 * ysc
-    yj_old, yj1_old, ydj_old, ydj1_old, uc_j, uc_j1 = ctx_j
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class KnownLevels:
+    """The terms of the time levels that are known before a step is solved.
+
+    The box scheme evaluates the equations at the old and the new level; the old
+    level's terms do not change while Newton iterates, so they are evaluated once per
+    step (:func:`known_levels`) instead of at every residual evaluation. Leading axis:
+    the scheme's known levels (``Scheme.known_levels``), none for a steady solve or
+    generalized-alpha.
+
+    Attributes:
+        cable: :class:`~towjax.cable.NodeTerms` at the nodes, leaves (K, N+1, ...).
+        terminal: (K, n_b) the terminal's dynamics there with zero rates (affine in
+            the rates: the rate part is added per evaluation).
+    """
+
+    cable: NodeTerms
+    terminal: Array
+
+
+def known_levels(system: TowSystem, scheme: Scheme, old: State, currents: Array,
+                 body_currents: Array, inputs: Array) -> KnownLevels:
+    """:class:`KnownLevels` of a step from the old level ``old`` and the forcing per level
+    (``currents`` (L, N+1, 3), ``body_currents`` (L, 3), ``inputs`` (L, n_inputs))."""
+    idx = [i for i, known in enumerate(scheme.known_levels()) if known]
+    # Known levels do not depend on the new level: any value of it gives them.
+    lv_y, _ = scheme.levels(old.y, old.ydot, old.y, jnp.zeros(()))
+    lv_z, _ = scheme.levels(old.z, old.zdot, old.z, jnp.zeros(()))
+    term = system.terminal
+    terms = [node_terms(lv_y[i], currents[i], system.cable, system.water) for i in idx]
+    dyn = [term.dynamics(lv_y[i][0], lv_z[i], jnp.zeros_like(old.z), body_currents[i],
+                         inputs[i], system.water) for i in idx]
+    if not idx:
+        return no_known_levels(system, old)
+    return KnownLevels(cable=jax.tree_util.tree_map(lambda *a: jnp.stack(a), *terms),
+                       terminal=jnp.stack(dyn))
+
+
+def no_known_levels(system: TowSystem, old: State) -> KnownLevels:
+    """Empty :class:`KnownLevels` (steady solves: every level is the unknown one)."""
+    shapes = jax.eval_shape(node_terms, old.y, old.y[:, 1:4], system.cable, system.water)
+    return KnownLevels(cable=jax.tree_util.tree_map(lambda a: jnp.zeros((0, *a.shape)), shapes),
+                       terminal=jnp.zeros((0, old.z.shape[0])))
+
+
+def _level_terms(system: TowSystem, scheme: Scheme, ctx: StepContext, levels, currents,
+                 known: NodeTerms, steady: bool) -> list:
+    """The cable's node terms at every evaluation level: precomputed for known levels."""
+    flags = scheme.known_levels()
+    out, k = [], 0
+    for lev, y_lev in enumerate(levels):
+        if flags[lev] and not steady:
+            out.append(jax.tree_util.tree_map(lambda a, k=k: a[k], known))
+            k += 1
+        else:
+            out.append(node_terms(y_lev, currents[lev], system.cable, system.water))
+    return out
+
+
+def _cable_rows(y: Array, y_old: Array, ydot_old: Array, currents: Array, known: NodeTerms,
+                ds: Array, system: TowSystem, scheme: Scheme, ctx: StepContext, scales: Scales,
+                steady: bool) -> Array:
+    """Scaled residuals (M, 6) of M consecutive segments from their M+1 nodes (the average
+    of F over each segment and the time levels: the box scheme, docs/model.md Eq. 21).
+
+    ``y``, ``y_old``, ``ydot_old``: (M+1, 6) scaled new iterate, old values and rates;
+    ``currents`` (L, M+1, 3); ``known``: node terms of the known levels, (K, M+1, ...).
+    The step's residual takes all N segments at once; its Jacobian takes one segment
+    (M = 1) at a time under ``vmap(jacfwd)``.
+    """
+    y = y * scales.y()
     if steady:
-        yj_old, yj1_old = yj, yj1
-    lv_j, yd_j = scheme.levels(yj_old, ydj_old, yj, inv_dt)
-    lv_j1, yd_j1 = scheme.levels(yj1_old, ydj1_old, yj1, inv_dt)
-    r = 0.0
-    for lev, w in enumerate(scheme.weights()):
-        ys = (lv_j1[lev] - lv_j[lev]) / ds
-        r = r + 0.5 * w * (cable_residual(lv_j[lev], ys, yd_j, uc_j[lev], cable, water)
-                           + cable_residual(lv_j1[lev], ys, yd_j1, uc_j1[lev], cable, water))
-    row_scale = jnp.concatenate([jnp.full(3, ds / scales.speed_ref),
-                                 jnp.full(3, ds / scales.tension_ref)])
+        y_old = y
+    levels, rate = scheme.levels(y_old, ydot_old, y, ctx.inv_dt)
+    terms = _level_terms(system, scheme, ctx, levels, currents, known, steady)
+    # F at both ends of every segment at every level, in one evaluation: axes (level,
+    # end, segment, ...).
+    lv = jnp.stack(levels)
+    both = jax.tree_util.tree_map(  # leaves (L, M+1, ...) -> (L, 2, M, ...)
+        lambda *a: jnp.stack([jnp.stack(a)[:, :-1], jnp.stack(a)[:, 1:]], axis=1), *terms)
+    ys = ((lv[:, 1:] - lv[:, :-1]) / ds[:, None])[:, None]
+    F = residual_from_terms(both, ys, jnp.stack([rate[:-1], rate[1:]]), system.cable,
+                            system.water)
+    weights = 0.25 * jnp.asarray(scheme.weights())  # the two ends' mean, weighted by level
+    r = jnp.sum(weights[:, None, None, None] * F, axis=(0, 1))
+    row_scale = jnp.concatenate([jnp.broadcast_to(ds[:, None] / scales.speed_ref, (ds.size, 3)),
+                                 jnp.broadcast_to(ds[:, None] / scales.tension_ref,
+                                                  (ds.size, 3))], axis=1)
     return r * row_scale
 
 
@@ -153,30 +240,46 @@ def _terminal_residual(y0, z, system, scheme, ctx, scales, steady):
     coupling = term.coupling(y0, z) / scales.speed_ref
     lv_y, _ = scheme.levels(y0_old, yd0_old, y0, ctx.inv_dt)
     lv_z, zd = scheme.levels(z_old, zd_old, z, ctx.inv_dt)
-    dyn = 0.0
+    flags = scheme.known_levels()
+    dyn, k = 0.0, 0
     for lev, w in enumerate(scheme.weights()):
-        dyn = dyn + w * term.dynamics(lv_y[lev], lv_z[lev], zd, ctx.body_currents[lev],
-                                      ctx.inputs[lev], system.water)
+        def dynamics(rates, lev=lev):
+            return term.dynamics(lv_y[lev], lv_z[lev], rates, ctx.body_currents[lev],
+                                 ctx.inputs[lev], system.water)
+
+        if flags[lev] and not steady:  # affine in the rates: known part + rate part
+            dyn = dyn + w * (ctx.known.terminal[k] + _rate_terms(term, dynamics, zd,
+                                                                 system.water))
+            k += 1
+        else:
+            dyn = dyn + w * dynamics(zd)
     return jnp.concatenate([coupling, dyn * dyn_scale])
+
+
+def _rate_terms(term, dynamics, zd: Array, water) -> Array:
+    """The terminal's dynamics terms that hold the rates: its ``rate_terms``, or the
+    derivative of its dynamics along the rates (they are affine in them)."""
+    rate_terms = getattr(term, "rate_terms", None)
+    if rate_terms is not None:
+        return rate_terms(zd, water)
+    return jax.jvp(dynamics, (jnp.zeros_like(zd),), (zd,))[1]
 
 
 def _ship_residual(yN, ship_velocity, scales):
     """(u, v, w)_N - D_N^T S(t^{i+1}), scaled by the speed reference (paper Eq. 3)."""
     yN = yN * scales.y()
     D = cable_frame(yN[4], yN[5])
-    return (yN[1:4] - D.T @ ship_velocity) / scales.speed_ref
+    return (yN[1:4] - jnp.sum(D * ship_velocity[:, None], axis=0)) / scales.speed_ref
 
 
 def _pieces(system: TowSystem, scheme: Scheme, ctx: StepContext, scales: Scales, steady: bool):
     """The three groups of equations as functions of the scaled unknowns they involve."""
-    cable, old = system.cable, ctx.old
-    ds = cable.segment_lengths()
-    seg_ctx = (old.y[:-1], old.y[1:], old.ydot[:-1], old.ydot[1:],
-               jnp.swapaxes(ctx.currents[:, :-1], 0, 1), jnp.swapaxes(ctx.currents[:, 1:], 0, 1))
+    ds = system.cable.segment_lengths()
+    old = ctx.old
 
-    def seg(yj, yj1, cj, dsj):
-        return _segment_residual(yj, yj1, cj, cable, system.water, scheme, dsj, ctx.inv_dt,
-                                 scales, steady)
+    def cable_rows(y, y_old, ydot_old, currents, known, dsj):
+        return _cable_rows(y, y_old, ydot_old, currents, known, dsj, system, scheme, ctx,
+                           scales, steady)
 
     def ship(yN):
         return _ship_residual(yN, ctx.ship_velocity, scales)
@@ -184,7 +287,23 @@ def _pieces(system: TowSystem, scheme: Scheme, ctx: StepContext, scales: Scales,
     def term(y0, z):
         return _terminal_residual(y0, z, system, scheme, ctx, scales, steady)
 
-    return seg, seg_ctx, ds, ship, term
+    data = (old.y, old.ydot, ctx.currents, ctx.known.cable)
+    return cable_rows, data, ds, ship, term
+
+
+def _segment_pairs(data):
+    """Per-segment views of node data, for ``vmap`` over segments: (N+1, ...) arrays become
+    (N, 2, ...), and (L, N+1, ...) ones (per level) (N, L, 2, ...)."""
+    y_old, ydot_old, currents, known = data
+
+    def nodes(a):
+        return jnp.stack([a[:-1], a[1:]], axis=1)
+
+    def per_level(a):
+        return jnp.moveaxis(jnp.stack([a[:, :-1], a[:, 1:]], axis=2), 1, 0)
+
+    return (nodes(y_old), nodes(ydot_old), per_level(currents),
+            jax.tree_util.tree_map(per_level, known))
 
 
 def step_residual(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx: StepContext,
@@ -199,8 +318,8 @@ def step_residual(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx
         (rhs (N, 6), rhs_last (6 + n_b,)): row block k of ``rhs`` is eliminated with
         unknown block k (node N-k); ``rhs_last`` goes with (node 0, Z).
     """
-    seg, seg_ctx, ds, ship, term = _pieces(system, scheme, ctx, scales, steady)
-    r = jax.vmap(seg)(x_y[:-1], x_y[1:], seg_ctx, ds)
+    cable_rows, data, ds, ship, term = _pieces(system, scheme, ctx, scales, steady)
+    r = cable_rows(x_y, *data, ds)
     rs, rc = ship(x_y[-1]), term(x_y[0], x_z)
     rr = r[::-1]  # index k is segment N-1-k
     rhs = jnp.concatenate([jnp.concatenate([rs[None], rr[:-1, COMPAT]], axis=0),
@@ -211,9 +330,13 @@ def step_residual(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx
 def step_jacobian(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx: StepContext,
                   scales: Scales, steady: bool = False) -> BlockTridiagonal:
     """Jacobian of :func:`step_residual`: per-segment blocks by forward-mode AD
-    (``vmap`` of ``jacfwd`` over segments), arranged block-tridiagonally."""
-    seg, seg_ctx, ds, ship, term = _pieces(system, scheme, ctx, scales, steady)
-    A, B = jax.vmap(jax.jacfwd(seg, argnums=(0, 1)))(x_y[:-1], x_y[1:], seg_ctx, ds)
+    (``vmap`` of ``jacfwd`` over segments, the same rows as the residual), arranged
+    block-tridiagonally."""
+    cable_rows, data, ds, ship, term = _pieces(system, scheme, ctx, scales, steady)
+    # One segment (two nodes) at a time: d(rows)/d(node j, node j+1), (N, 6, 2, 6).
+    AB = jax.vmap(jax.jacfwd(lambda y2, *d: cable_rows(y2, *d)[0]))(
+        jnp.stack([x_y[:-1], x_y[1:]], axis=1), *_segment_pairs(data), ds[:, None])
+    A, B = AB[:, :, 0], AB[:, :, 1]
     Js = jax.jacfwd(ship)(x_y[-1])
     P, Q = jax.jacfwd(term, argnums=(0, 1))(x_y[0], x_z)
     Ar, Br = A[::-1], B[::-1]

@@ -18,6 +18,12 @@ Methods every terminal provides:
   cable-end values and Z in steady towing (MODEL.md section 7 step 1)
 - ``body_position(z, r0) -> (3,)``: position of the body's reference point given the
   cable-end position r0
+- ``rate_terms(zdot, water) -> (n_unknowns,)``: the part of ``dynamics`` that holds
+  the rates (optional; without it, the derivative of ``dynamics`` along ``zdot``)
+- ``prepared(water)``: the same terminal with its derived, parameter-only properties
+  evaluated and stored (a vehicle's mass matrices); runs and steady solves use this
+  once instead of recomputing them at every residual evaluation (optional; a
+  terminal without it is used as is)
 """
 
 import dataclasses
@@ -27,18 +33,18 @@ import jax.numpy as jnp
 from jax import Array
 
 from towjax.cable import smooth_abs
-from towjax.frames import angles_from_tangent, cable_frame
+from towjax.frames import angles_from_tangent, cable_frame, tangent
 from towjax.water import Water
 
 
 def _cable_pull(y0: Array) -> Array:
     """Force of the cable on the body, F_T = +T_0 t_0 (inertial, N)."""
-    return y0[0] * cable_frame(y0[4], y0[5])[:, 0]
+    return y0[0] * tangent(y0[4], y0[5])
 
 
 def _cable_end_velocity(y0: Array) -> Array:
     """Velocity of node 0 in inertial components, D_0 (u, v, w)_0 (m/s)."""
-    return cable_frame(y0[4], y0[5]) @ y0[1:4]
+    return jnp.sum(cable_frame(y0[4], y0[5]) * y0[1:4], axis=1)
 
 
 @jax.tree_util.register_dataclass
@@ -67,6 +73,11 @@ class PointBody:
 
     n_unknowns = 3
 
+    def prepared(self, water: Water) -> "PointBody":
+        """Itself (nothing derived to store; see :meth:`towjax.vehicle.Vehicle.prepared`)."""
+        del water
+        return self
+
     def wet_weight(self, water: Water) -> Array:
         """(mass - rho Vol) g, N, positive sinks."""
         return (self.mass - water.density * self.volume) * water.gravity
@@ -85,6 +96,10 @@ class PointBody:
         del inputs
         inertia = self.mass + self.added_mass_coeff * water.density * self.volume
         return inertia * zdot - _cable_pull(y0) - self._external_force(z, current, water)
+
+    def rate_terms(self, zdot: Array, water: Water) -> Array:
+        """The part of :meth:`dynamics` that holds the rates: (mass + added mass) dV/dt."""
+        return (self.mass + self.added_mass_coeff * water.density * self.volume) * zdot
 
     def scales(self, tension_ref: Array, speed_ref: Array) -> tuple[Array, Array]:
         return jnp.full(3, speed_ref), jnp.full(3, 1.0 / tension_ref)
@@ -129,11 +144,19 @@ class Anchor:
 
     n_unknowns = 0
 
+    def prepared(self, water: Water) -> "Anchor":
+        """Itself (nothing derived to store)."""
+        del water
+        return self
+
     def coupling(self, y0: Array, z: Array) -> Array:
         del z
         return _cable_end_velocity(y0) - self.velocity
 
     def dynamics(self, y0, z, zdot, current, inputs, water) -> Array:
+        return jnp.zeros(0)
+
+    def rate_terms(self, zdot: Array, water: Water) -> Array:
         return jnp.zeros(0)
 
     def scales(self, tension_ref: Array, speed_ref: Array) -> tuple[Array, Array]:

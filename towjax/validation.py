@@ -254,6 +254,9 @@ def validate_vehicle(vehicle: Vehicle, prefix: str = "body") -> None:
     if vehicle.added_mass is not None:
         check_array(f"{prefix}.added_mass", vehicle.added_mass, shape=(6, 6))
         check_symmetric(f"{prefix}.added_mass", vehicle.added_mass)
+    if vehicle.rigid_mass is not None:
+        check_array(f"{prefix}.rigid_mass", vehicle.rigid_mass, shape=(6, 6))
+        check_symmetric(f"{prefix}.rigid_mass", vehicle.rigid_mass, positive_definite=True)
     names: dict[str, int] = {}
     for i, fin in enumerate(vehicle.fins):
         f = f"{prefix}.fin[{i}]"

@@ -34,10 +34,12 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from towjax import hydrodynamics as hd
-from towjax.frames import angles_from_tangent, cable_frame, euler_matrix, euler_rates
+from towjax.frames import angles_from_tangent, cable_frame, cross, euler_matrix, euler_rates
+from towjax.linalg import matvec
 from towjax.water import Water
 
 HORIZONTAL, VERTICAL = "horizontal", "vertical"
@@ -101,6 +103,8 @@ class Vehicle:
         cg: (3,) centre of gravity, m (None: 0.05 m below the CB).
         inertia: (3, 3) inertia tensor about the CG, kg m^2 (None: uniform hull).
         added_mass: (6, 6) M_A, kg, kg m, kg m^2 (None: strip theory).
+        rigid_mass: (6, 6) M_RB about the origin (None, the usual: from the mass, CG and
+            inertia; :meth:`prepared` stores it).
         hull_axial_cd: Cx on the frontal area.  hull_crossflow_cd: Cdc on the diameter.
         hull_profile: (static) "cylinder" or "spheroid" (for the added-mass strips).
     """
@@ -115,6 +119,7 @@ class Vehicle:
     cg: Array | None = None
     inertia: Array | None = None
     added_mass: Array | None = None
+    rigid_mass: Array | None = None
     hull_axial_cd: float = 0.3
     hull_crossflow_cd: float = 1.1
     hull_profile: str = dataclasses.field(default="cylinder", metadata=dict(static=True))
@@ -156,6 +161,8 @@ class Vehicle:
 
     def rigid_body_mass(self) -> Array:
         """M_RB (6x6) about the body origin."""
+        if self.rigid_mass is not None:
+            return jnp.asarray(self.rigid_mass, dtype=float)
         return hd.rigid_body_mass(self.mass, self.centre_of_gravity(), self.inertia_cg())
 
     def strip_theory_added_mass(self, water: Water) -> Array:
@@ -180,6 +187,18 @@ class Vehicle:
             M = M + a * f.span**2 / 12.0 * jnp.outer(e_roll, e_roll)
         return M
 
+    def prepared(self, water: Water) -> "Vehicle":
+        """This vehicle with its derived properties evaluated and stored (displaced
+        volume, centres of buoyancy and gravity, inertia, added mass): what a run's
+        steps use, so that they are evaluated once per run, not in every residual and
+        Jacobian evaluation. Derivatives with respect to the geometry flow through
+        this evaluation, so they are unchanged."""
+        return dataclasses.replace(self, volume=self.displaced_volume(),
+                                   cb=self.centre_of_buoyancy(), cg=self.centre_of_gravity(),
+                                   inertia=self.inertia_cg(),
+                                   added_mass=self.added_mass_matrix(water),
+                                   rigid_mass=self.rigid_body_mass())
+
     def added_mass_matrix(self, water: Water) -> Array:
         if self.added_mass is not None:
             return jnp.asarray(self.added_mass, dtype=float)
@@ -202,22 +221,25 @@ class Vehicle:
             cable_force: (3,) force of the cable on the vehicle, inertial (N).
         """
         E = euler_matrix(angles[0], angles[1], angles[2])
-        nu_r = nu - jnp.concatenate([E @ current, jnp.zeros(3)])
+        nu_r = nu - jnp.concatenate([matvec(E, current), jnp.zeros(3)])
         rho, g = water.density, water.gravity
         tau = hd.restoring_load(self.mass * g, rho * g * self.displaced_volume(),
                                 self.centre_of_gravity(), self.centre_of_buoyancy(), E)
         tau = tau + hd.hull_load(self.hull_length, self.hull_diameter, self.hull_axial_cd,
                                  self.hull_crossflow_cd, nu_r, rho)
-        k = 0
-        for f in self.fins:
-            delta = 0.0
-            if f.movable:
-                delta = deflections[k]
-                k += 1
-            tau = tau + hd.fin_load(f.chord, f.span, jnp.asarray(f.position, dtype=float),
-                                    f.normal_axis, delta, f.lift_effectiveness, f.cd0,
-                                    f.oswald, f.stall_angle, nu_r, rho)
-        tau = tau + hd.point_load(E @ cable_force, jnp.asarray(self.tow_point, dtype=float))
+        if self.fins:  # all fins in one vectorised evaluation
+            fins = self.fins
+            movable = np.cumsum([f.movable for f in fins]) - 1
+            delta = jnp.stack([deflections[k] if f.movable else jnp.zeros(())
+                               for f, k in zip(fins, movable, strict=True)])
+            stack = lambda name: jnp.stack([jnp.asarray(getattr(f, name), dtype=float)  # noqa: E731
+                                            for f in fins])
+            tau = tau + hd.fin_load(stack("chord"), stack("span"), stack("position"),
+                                    [f.normal_axis for f in fins], delta,
+                                    stack("lift_effectiveness"), stack("cd0"), stack("oswald"),
+                                    stack("stall_angle"), nu_r, rho)
+        tau = tau + hd.point_load(matvec(E, cable_force),
+                                  jnp.asarray(self.tow_point, dtype=float))
         coriolis = (hd.coriolis_force(self.rigid_body_mass(), nu)
                     + hd.coriolis_force(self.added_mass_matrix(water), nu_r))
         return tau - coriolis
@@ -226,18 +248,23 @@ class Vehicle:
     def tow_point_velocity(self, z: Array) -> Array:
         """E^T (V + omega x r_T): velocity of the tow point, inertial (m/s)."""
         E = euler_matrix(z[6], z[7], z[8])
-        return E.T @ (z[:3] + jnp.cross(z[3:6], jnp.asarray(self.tow_point, dtype=float)))
+        return matvec(E.T, z[:3] + cross(z[3:6], jnp.asarray(self.tow_point, dtype=float)))
 
     def coupling(self, y0: Array, z: Array) -> Array:
-        return cable_frame(y0[4], y0[5]) @ y0[1:4] - self.tow_point_velocity(z)
+        return matvec(cable_frame(y0[4], y0[5]), y0[1:4]) - self.tow_point_velocity(z)
 
     def dynamics(self, y0: Array, z: Array, zdot: Array, current: Array, inputs: Array,
                  water: Water) -> Array:
         pull = y0[0] * cable_frame(y0[4], y0[5])[:, 0]
         M = self.mass_matrix(water)
-        motion = M @ zdot[:6] - self.loads(z[:6], z[6:9], current, inputs, pull, water)
+        motion = matvec(M, zdot[:6]) - self.loads(z[:6], z[6:9], current, inputs, pull, water)
         kinematics = zdot[6:9] - euler_rates(z[6:9], z[3:6])
         return jnp.concatenate([motion, kinematics])
+
+    def rate_terms(self, zdot: Array, water: Water) -> Array:
+        """The part of :meth:`dynamics` that holds the rates (it is affine in them):
+        (M nu_dot, Euler-angle rates)."""
+        return jnp.concatenate([matvec(self.mass_matrix(water), zdot[:6]), zdot[6:9]])
 
     def scales(self, tension_ref: Array, speed_ref: Array) -> tuple[Array, Array]:
         L = jnp.asarray(self.hull_length, dtype=float)
@@ -249,18 +276,18 @@ class Vehicle:
 
     def body_position(self, z: Array, r0: Array) -> Array:
         E = euler_matrix(z[6], z[7], z[8])
-        return r0 - E.T @ jnp.asarray(self.tow_point, dtype=float)
+        return r0 - matvec(E.T, jnp.asarray(self.tow_point, dtype=float))
 
     def _steady_loads(self, angles, ship_velocity, current, inputs, water):
         """Loads other than the cable's in steady towing (nu = E S, omega = 0), and E."""
         E = euler_matrix(angles[0], angles[1], angles[2])
-        nu = jnp.concatenate([E @ ship_velocity, jnp.zeros(3)])
+        nu = jnp.concatenate([matvec(E, ship_velocity), jnp.zeros(3)])
         return self.loads(nu, angles, current, inputs, jnp.zeros(3), water), E
 
     def cable_pull_in_equilibrium(self, angles, ship_velocity, current, inputs, water):
         """The cable force (inertial, N) that balances all other forces at this attitude."""
         tau, E = self._steady_loads(angles, ship_velocity, current, inputs, water)
-        return -E.T @ tau[:3]
+        return -matvec(E.T, tau[:3])
 
     def measure(self, z: Array, r0: Array) -> Array:
         """What the controller sees: (depth of the body origin m, pitch rad)."""
@@ -276,7 +303,7 @@ class Vehicle:
         """
         tau, E = self._steady_loads(angles, ship_velocity, current, inputs, water)
         pull_body = -tau[:3]
-        moment = tau[3:] + jnp.cross(jnp.asarray(self.tow_point, dtype=float), pull_body)
+        moment = tau[3:] + cross(jnp.asarray(self.tow_point, dtype=float), pull_body)
         return moment / (self.mass * water.gravity * self.hull_length)
 
     def equilibrium(self, ship_velocity: Array, current: Array, inputs: Array, water: Water,
@@ -304,7 +331,7 @@ class Vehicle:
         tension = jnp.sqrt(jnp.sum(pull**2))
         vt, vp = angles_from_tangent(pull / tension)
         E = euler_matrix(angles[0], angles[1], angles[2])
-        z = jnp.concatenate([E @ ship_velocity, jnp.zeros(3), angles])
+        z = jnp.concatenate([matvec(E, ship_velocity), jnp.zeros(3), angles])
         return tension, vt, vp, z
 
     def describe(self, z: Array, inputs: Array) -> dict:

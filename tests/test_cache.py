@@ -1,0 +1,113 @@
+"""The persistent compilation cache (docs/user-guide.md, "Compilation cache").
+
+Each check starts a fresh interpreter (the cache is set up when towjax is imported):
+where the cache goes by default, with TOWJAX_CACHE_DIR and XDG_CACHE_HOME, that
+``off`` disables it, that a JAX cache directory chosen by the user is kept, that an
+unusable directory gives a warning (not a failure), and that a second process
+running the same simulation reads the programs the first one wrote instead of
+compiling them again.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+
+PROBE = ("import json, warnings, jax\n"
+         "with warnings.catch_warnings(record=True) as w:\n"
+         "    warnings.simplefilter('always')\n"
+         "    import towjax\n"
+         "d = towjax.compilation_cache_dir\n"
+         "print(json.dumps({'dir': None if d is None else str(d), "
+         "'jax': jax.config.jax_compilation_cache_dir, "
+         "'warnings': [str(x.message) for x in w]}))")
+
+RUN = ("import json, towjax as tj\n"
+       "from conftest import sphere_system\n"
+       "system = sphere_system(6)\n"
+       "ss = tj.steady_state(system)\n"
+       "res = tj.simulate(system, ss, dt=0.1, t_end=1.0)\n"
+       "print(json.dumps({'top': float(res.y[-1, -1, 0])}))")
+
+CLEAN = ("TOWJAX_CACHE_DIR", "XDG_CACHE_HOME", "JAX_COMPILATION_CACHE_DIR")
+
+
+def _python(code: str, **env_overrides) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    env.update(env_overrides)
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=600, cwd=os.path.dirname(__file__))
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _entries(path) -> set:
+    return {f for _, _, files in os.walk(path) for f in files}
+
+
+def test_default_directory_follows_xdg_cache_home(tmp_path):
+    out = _python(PROBE, XDG_CACHE_HOME=str(tmp_path), HOME=str(tmp_path / "home"))
+    expected = tmp_path / "towjax" / f"jax-{jax.__version__}"
+    assert out["dir"] == str(expected) and out["jax"] == str(expected)
+    assert expected.is_dir() and out["warnings"] == []
+    out = _python(PROBE, HOME=str(tmp_path / "home"))
+    assert out["dir"] == str(tmp_path / "home" / ".cache" / "towjax" / f"jax-{jax.__version__}")
+
+
+def test_towjax_cache_dir_chooses_and_off_disables(tmp_path):
+    out = _python(PROBE, TOWJAX_CACHE_DIR=str(tmp_path / "c"))
+    assert out["dir"] == str(tmp_path / "c" / f"jax-{jax.__version__}")
+    for off in ("off", "OFF", "0"):
+        out = _python(PROBE, TOWJAX_CACHE_DIR=off, XDG_CACHE_HOME=str(tmp_path))
+        assert out["dir"] is None and out["jax"] is None
+    assert not (tmp_path / "towjax").exists()
+
+
+def test_users_jax_cache_directory_is_kept(tmp_path):
+    out = _python(PROBE, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "mine"),
+                  TOWJAX_CACHE_DIR=str(tmp_path / "ours"))
+    assert out["dir"] == out["jax"] == str(tmp_path / "mine")
+
+
+def test_unusable_directory_warns_and_runs_uncached(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    out = _python(PROBE, TOWJAX_CACHE_DIR=str(blocker / "cache"))
+    assert out["dir"] is None and out["jax"] is None
+    assert any("compilation cache disabled" in w for w in out["warnings"])
+
+
+def test_second_process_reads_the_programs_the_first_wrote(tmp_path):
+    cache = tmp_path / "cache"
+    # Every program is written, however fast it compiled (no threshold to straddle).
+    env = dict(TOWJAX_CACHE_DIR=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    first = _python(RUN, **env)
+    written = _entries(cache)
+    assert any("rollout" in f for f in written), written  # the run itself was stored
+    second = _python(RUN, **env)
+    assert _entries(cache) == written  # every program was found: nothing new compiled
+    assert second == first
+
+
+def test_cache_command_reports_and_clears(tmp_path):
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    env.update(TOWJAX_CACHE_DIR=str(cache))
+    where = cache / f"jax-{jax.__version__}"
+    where.mkdir(parents=True)
+    (where / "jit_something-cache").write_bytes(b"x" * 2048)
+
+    def cli(*args):
+        p = subprocess.run([sys.executable, "-m", "towjax.cli", "cache", *args], env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        return p.stdout
+
+    out = cli()
+    assert str(where) in out and "1 entries" in out
+    assert "removed 1 files" in cli("--clear")
+    assert not any(where.iterdir())
+    env["TOWJAX_CACHE_DIR"] = "off"
+    assert "off" in cli()
