@@ -134,6 +134,9 @@ def steady_tow_reference(
     return {
         "depth_m": float(-yL[5]),
         "layback_m": float(np.hypot(yL[3], yL[4])),
+        # the ship is at (yL[3], yL[4]) from the body; it tows along +X
+        "along_track_layback_m": float(yL[3]),
+        "y_offset_m": float(-yL[4]),
         "top_tension_N": float(yL[0]),
         "bottom_tension_N": T0,
         "top_angle_deg": incl(yL[1], yL[2]),

@@ -79,6 +79,15 @@ def test_nonconvergence_raises_with_time_and_residual(sphere50):
     r = tj.simulate(system, ss, dt=0.1, t_end=5.0, options=opts, raise_on_failure=False)
     assert r.status != 0 and np.isfinite(r.y).all()
     assert r.failure["time"] == pytest.approx(err.value.time)
+    # what was computed: the outputs before the failure, their steps, nothing frozen
+    part = r.until_failure()
+    assert part.t[-1] < r.failure["time"] <= part.t[-1] + 0.1 + 1e-9
+    assert len(part.step_t) == len(part.t) - 1 and part.step_t[-1] == pytest.approx(part.t[-1])
+    assert part.y.shape[0] == part.body_position.shape[0] == len(part.t)
+    np.testing.assert_array_equal(part.y, r.y[:len(part.t)])
+    assert part.summary()["t_end_s"] == part.t[-1]
+    assert len(part.timeseries()["t_s"]) == len(part.t)
+    assert np.all(np.diff(part.t) > 0)
 
 
 def test_slack_cable_raises_not_nan():
@@ -101,3 +110,25 @@ def test_slack_steady_state_raises():
     system = tj.TowSystem(system.cable, body, system.ship, system.water, system.current)
     with pytest.raises(tj.SlackCableError):
         tj.steady_state(system)
+
+
+def test_a_tow_out_of_the_water_is_flagged(sphere50):
+    """The step's status check: the cable mirrored to rise from the tow point (its nodes
+    and the body above the surface) is OUT_OF_WATER, the steady state itself is OK."""
+    from towjax.results import OUT_OF_WATER
+    from towjax.schemes import BoxScheme
+    from towjax.simulation import _finish
+
+    system, ss = sphere50
+    st = ss.state
+    dt = jnp.asarray(0.1)
+
+    def status(y):
+        _, stats = _finish(BoxScheme(), system, st, dt, system.ship.velocity(dt), y, st.z,
+                           jnp.bool_(True))
+        return int(stats["status"]), int(stats["min_tension_node"]), float(stats["min_depth"])
+
+    assert status(st.y)[0] == 0
+    code, node, depth = status(st.y.at[:, 4].multiply(-1.0))
+    assert code == OUT_OF_WATER and node == -1  # the body is the highest point
+    assert depth == pytest.approx(-float(st.positions[0, 2]), rel=1e-3)

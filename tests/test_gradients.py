@@ -69,9 +69,11 @@ def gradient_check():
     def J(x):
         return _objective(paths.assign(tree, x), loop)
 
-    f = jax.jit(J)
-    value, grad = jax.jit(jax.value_and_grad(J))(x0)
-    return f, x0, float(value), grad
+    # The finite differences evaluate J through the same compiled program (one
+    # compilation fewer than a separate jit(J), which costs more than the extra work).
+    value_and_grad = jax.jit(jax.value_and_grad(J))
+    value, grad = value_and_grad(x0)
+    return (lambda x: value_and_grad(x)[0]), x0, float(value), grad
 
 
 def _fd_entry(f, x0, name, i, rel=1e-5):

@@ -22,6 +22,9 @@ def test_steady_shape_matches_scipy(current):
     got = steady_summary(tj.steady_state(system), system)
     for key in ("depth_m", "layback_m", "top_tension_N"):
         assert abs(got[key] / ref[key] - 1.0) < 1e-6, (key, got[key], ref[key])
+    # the signed along-track layback and the sideways offset (to starboard, +Y)
+    for key in ("along_track_layback_m", "y_offset_m"):
+        assert abs(got[key] - ref[key]) < 1e-6 * ref["layback_m"], (key, got[key], ref[key])
     assert abs(got["bottom_tension_N"] / ref["bottom_tension_N"] - 1.0) < 1e-6
     for key in ("top_angle_deg", "bottom_angle_deg"):
         assert abs(got[key] - ref[key]) < 1e-4, (key, got[key], ref[key])
@@ -53,6 +56,17 @@ def test_steady_is_a_fixed_point_of_the_step(sphere50):
     V = np.einsum("nij,nj->ni", D, np.asarray(st.y[:, 1:4]))
     assert np.max(np.abs(V[-1] - [3.14, 0, 0])) < 1e-12
     assert np.max(np.abs(V - [3.14, 0, 0])) < 0.01
+
+
+def test_body_ahead_of_the_ship_has_a_negative_layback():
+    """A current faster than the tow streams the cable ahead of the ship: the layback is
+    negative (it is the signed distance astern), with no sideways offset."""
+    system = sphere_system(20, current=tj.UniformCurrent(np.array([4.5, 0.0, 0.0])))
+    got = steady_summary(tj.steady_state(system), system)
+    assert got["along_track_layback_m"] < -100.0
+    assert got["layback_m"] == pytest.approx(got["along_track_layback_m"], rel=1e-12)
+    assert abs(got["y_offset_m"]) < 1e-9
+    assert got["newton_iterations"] >= 1
 
 
 def test_no_drag_hangs_vertically():

@@ -32,6 +32,7 @@ from towjax.currents import (  # noqa: E402
 from towjax.errors import (  # noqa: E402
     ConfigError,
     ConvergenceError,
+    OutOfWaterError,
     SlackCableError,
     TowjaxError,
 )
@@ -71,6 +72,7 @@ __all__ = [
     "ConfigError",
     "ConvergenceError",
     "GeneralizedAlpha",
+    "OutOfWaterError",
     "PointBody",
     "Results",
     "RunConfig",

@@ -63,6 +63,30 @@ if os.environ.get("TOWJAX_NO_XLA_FLAGS", "") != "1":
         os.environ["XLA_FLAGS"] = " ".join([_current, *_extra]).strip()
 
 
+def outer_loop_boundary(x):
+    """``x`` unchanged, through a call XLA cannot compile into a loop kernel.
+
+    XLA CPU compiles a ``while`` loop into one kernel when the bytes it accesses are
+    under the threshold set above and it holds no custom call. With the threshold
+    raised every loop qualifies, a whole run's outer loop too; in a gradient program
+    that outer kernel (the forward sweep and its saved values) doubled compilation
+    (N = 8 closed loop: 205-230 s against 100 s with this boundary, the same run
+    time). Used once per output interval of a run: the steps and Newton iterations
+    inside stay one kernel each, the loop over output intervals is not fused. The
+    call is a 1 x 1 LAPACK LU (the LU of ``[[x]]`` is ``x``, exactly); derivatives
+    pass through unchanged.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    @jax.custom_jvp
+    def boundary(v):
+        return jax.lax.linalg.lu(jnp.reshape(v, (1, 1)))[0].reshape(jnp.shape(v))
+
+    boundary.defjvp(lambda primals, tangents: (boundary(primals[0]), tangents[0]))
+    return boundary(x)
+
+
 def computed_once(fn, *args):
     """``fn(*args)``, evaluated once and stored, not fused into its consumers.
 

@@ -42,6 +42,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -51,10 +52,10 @@ from typing import Any
 import numpy as np
 
 import towjax
-from towjax.config import RunConfig, load_config, make_scheme
+from towjax.config import MAX_SEGMENTS, RunConfig, load_config, make_scheme
 from towjax.errors import ConfigError, TowjaxError
 from towjax.postprocess import DOF_NAMES, steady_shape, steady_summary, vehicle_properties
-from towjax.results import OK
+from towjax.results import OK, STATUS_TEXT
 from towjax.schedules import as_schedule
 from towjax.vehicle import Vehicle
 
@@ -174,8 +175,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else cfg.output.directory
     if out is None:
         raise ConfigError("--out", None, "give --out DIR (or output.directory in the config)")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output_dir(out)
 
     steady, steady_summary, steady_s = _steady(cfg)
     n_steps = int(round(cfg.t_end / cfg.dt))
@@ -187,6 +187,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                           progress=not args.no_progress, loop=cfg.loop)
     _info(f"compile {res.compile_s:.1f} s, run {res.run_s:.1f} s "
           f"({1e6 * res.run_s / max(n_steps, 1):.0f} us per step)")
+    if res.status != OK:  # the files hold what was computed, up to the failure
+        res = res.until_failure()
+        _info(f"step failed at t = {res.failure['time']:g} s ({STATUS_TEXT[res.status]}): "
+              f"writing the {len(res.t)} outputs up to t = {res.t[-1]:g} s")
 
     columns = res.timeseries()
     metrics: dict[str, Any] = {}
@@ -210,6 +214,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     res.save(out / "results.npz")
     summary = {
         **res.summary(),
+        "requested_t_end_s": float(cfg.t_end),
         "failure": res.failure,
         "steady": steady_summary,
         "steady_s": steady_s,
@@ -333,6 +338,21 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
+def _output_dir(path: str | Path, option: str = "--out") -> Path:
+    """The output directory ``path``, created now, before any computation (a path that
+    is a file, or cannot be created or written, is a command-line error: exit 2)."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(option, str(path), "exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(option, str(path), f"cannot be created: {exc.strerror}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigError(option, str(path), "is not writable")
+    return out
+
+
 def _finite(name: str, value: float, positive: bool = False) -> float:
     if not math.isfinite(value) or (positive and not value > 0.0):
         raise ConfigError(name, value, "must be a finite number" + (" > 0" if positive else ""))
@@ -431,17 +451,26 @@ def cmd_paper(args: argparse.Namespace) -> int:
         if from_s is None:
             raise ConfigError("simulation.t_end", cfg.t_end, "must reach the controller's "
                               f"switch-on at controller.start_s = {cfg.loop.start_time:g} s")
+        out = _output_dir(args.out)
         _info(f"paper scenario from {args.config}: N = {cfg.system.cable.n_segments}, "
               f"t_end = {cfg.t_end:g} s, {cfg.settings()['controller']['type']} controller")
         res, cmd = paper.run_config(cfg, progress=not args.no_progress)
         pitch_cmd = np.degrees(paper.commands_at(cfg.loop, res.t)[:, 1])
-        summary = paper.write_outputs(res, cmd, Path(args.out),
+        summary = paper.write_outputs(res, cmd, out,
                                       start_s=float(cfg.loop.start_time),
                                       limit_deg=paper.loop_limit_deg(cfg.loop), from_s=from_s,
                                       pitch_cmd_deg=pitch_cmd)
     else:
         segments = 100 if args.segments is None else args.segments
-        t_end = 1500.0 if args.t_end is None else args.t_end
+        if not 2 <= segments <= MAX_SEGMENTS:
+            raise ConfigError("--segments", segments,
+                              f"must be an integer from 2 to {MAX_SEGMENTS}")
+        t_end = 1500.0 if args.t_end is None else _finite("--t-end", args.t_end, True)
+        if t_end <= 400.0 or abs(t_end - round(t_end)) > 1e-9 * t_end:
+            raise ConfigError("--t-end", t_end, "must be a whole number of seconds > 400 (the "
+                              "outputs are 1 s apart; the paper's metrics are taken from "
+                              "t = 400 s, 100 s after the controller switches on)")
+        out = _output_dir(args.out)
         mode = args.mode or "exact"
         table = args.table or "printed"
         controller = args.controller or "fuzzy"
@@ -451,7 +480,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         _info(f"paper scenario: N = {segments}, t_end = {t_end:g} s, {what}")
         res, cmd = paper.run_paper(n_segments=segments, t_end=t_end, mode=mode, table=table,
                              controller=controller, progress=not args.no_progress)
-        summary = paper.write_outputs(res, cmd, Path(args.out))
+        summary = paper.write_outputs(res, cmd, out)
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v), "") for k, v in summary.items()]
     print(_table(rows, title=f"Paper scenario metrics (t >= {from_s:g} s) -> {args.out}"))
     return 0
@@ -483,6 +512,11 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
                              ("--segments", args.segments, 2)):
         if value is not None and value < low:
             raise ConfigError(name, value, f"must be an integer >= {low}")
+    if args.segments is not None and args.segments > MAX_SEGMENTS:
+        raise ConfigError("--segments", args.segments, f"must be an integer <= {MAX_SEGMENTS}")
+    if args.ship_speed is not None and args.ship_speed[0] > args.ship_speed[1]:
+        raise ConfigError("--ship-speed", " ".join(f"{v:g}" for v in args.ship_speed),
+                          "must be LO HI with LO <= HI")
     data = read_toml(args.config)
     if args.segments is not None:
         data.setdefault("cable", {})["n_segments"] = int(args.segments)
@@ -512,6 +546,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     _info(f"Monte Carlo of {args.n} scenarios from {args.config}: "
           f"N = {cfg.system.cable.n_segments}, t_end = {cfg.t_end:g} s, metrics from "
           f"{t_from:g} s; {what}" + (f"; {', '.join(params)}" if params else ""))
+    out = _output_dir(args.out)
     res = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=args.n, key=args.seed,
                         distribution=dist, dt=cfg.dt, t_end=cfg.t_end, output_interval=interval,
                         t_from=t_from, scheme=cfg.scheme, options=cfg.newton,
@@ -522,8 +557,6 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
           f"{info['n_devices']} device(s), chunk {info['chunk']}; "
           f"{info['scenario_steps_per_s']:.0f} scenario-steps/s)")
     summary = mc.summarize(res)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     _write_csv(out / "metrics.csv", mc.to_columns(res))
     report = {"config": str(args.config), "n": args.n, "seed": args.seed,
               "distribution": what, "varied_parameters": sorted(res.parameters),

@@ -180,7 +180,7 @@ from towjax.ship import Heave, ShipMotion, WaypointPath, with_heave
 from towjax.solver import NewtonOptions
 from towjax.system import TowSystem
 from towjax.terminals import Anchor, PointBody
-from towjax.validation import check_symmetric, validate_inputs, validate_system
+from towjax.validation import check_symmetric, time_grid, validate_inputs, validate_system
 from towjax.vehicle import HORIZONTAL, VERTICAL, Fin, Vehicle
 from towjax.water import Water
 
@@ -188,6 +188,10 @@ __all__ = ["OutputSettings", "RunConfig", "config_from_dict", "load_config", "ma
 
 #: Turn end used when ``turn_end_s`` is not given (s): the turn never ends.
 OPEN_TURN_END_S = 1.0e9
+
+#: The most cable segments a configuration may ask for (a block-tridiagonal system of
+#: 6 (N + 1) unknowns per step; 10^5 segments is far beyond any tow on a CPU).
+MAX_SEGMENTS = 100_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,7 +248,8 @@ class RunConfig:
     loop: Any = None
 
     def __post_init__(self):
-        _check_time_settings(self.dt, self.t_end, self.output_interval)
+        time_grid(self.dt, self.t_end, self.output_interval, prefix="simulation.",
+                  n_nodes=self.system.cable.n_segments + 1)
 
     @property
     def n_outputs(self) -> int:
@@ -290,25 +295,6 @@ def _inputs_deg(inputs: Any) -> Any:
                 "values_deg": np.degrees(np.asarray(inputs.values, dtype=float)).tolist(),
                 "interpolation": inputs.shape}
     return np.degrees(np.asarray(inputs, dtype=float)).tolist()
-
-
-def _check_time_settings(dt: float, t_end: float, output_interval: float | None) -> None:
-    """dt > 0, t_end > 0, output_interval a multiple of dt, t_end a multiple of it."""
-    for name, v in (("dt", dt), ("t_end", t_end), ("output_interval", output_interval)):
-        if v is None and name == "output_interval":
-            continue
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
-                or not v > 0.0:
-            raise ConfigError(f"simulation.{name}", v, "must be a finite number > 0 (s)")
-    interval = dt if output_interval is None else output_interval
-    every = round(interval / dt)
-    if every < 1 or abs(every * dt - interval) > 1e-9 * interval:
-        raise ConfigError("simulation.output_interval", output_interval,
-                          f"must be a whole multiple of simulation.dt = {dt:g} s")
-    n_out = round(t_end / interval)
-    if n_out < 1 or abs(n_out * interval - t_end) > 1e-9 * t_end:
-        raise ConfigError("simulation.t_end", t_end,
-                          f"must be a whole multiple of the output interval {interval:g} s")
 
 
 def make_scheme(name: str, rho_inf: float | None = None, *, field: str = "simulation.scheme",
@@ -381,7 +367,8 @@ class _Section:
         return _number(self.field(key), self.table[key], minimum=minimum, strict=strict,
                        maximum=maximum)
 
-    def integer(self, key: str, default: Any = None, *, minimum: int | None = None) -> Any:
+    def integer(self, key: str, default: Any = None, *, minimum: int | None = None,
+                maximum: int | None = None) -> Any:
         if key not in self.table:
             return default
         v = self.table[key]
@@ -390,6 +377,8 @@ class _Section:
                               f"expected an integer, got a {_type_name(v)}")
         if minimum is not None and v < minimum:
             raise ConfigError(self.field(key), v, f"must be an integer >= {minimum}")
+        if maximum is not None and v > maximum:
+            raise ConfigError(self.field(key), v, f"must be an integer <= {maximum}")
         return v
 
     def boolean(self, key: str, default: Any = None) -> Any:
@@ -530,7 +519,8 @@ def _cable(sec: _Section, vehicle: bool = False) -> Cable:
         kw[key] = sec.number(key, _default(Cable, key), minimum=0.0, strict=True)
     for key in ("Cdn", "Cdt", "Ca_normal", "Ca_tangential"):
         kw[key] = sec.number(key, _default(Cable, key), minimum=0.0)
-    kw["n_segments"] = sec.integer("n_segments", _default(Cable, "n_segments"), minimum=2)
+    kw["n_segments"] = sec.integer("n_segments", _default(Cable, "n_segments"), minimum=2,
+                                   maximum=MAX_SEGMENTS)
     if vehicle and not sec.has("grid_ratio"):
         kw["grid_ratio"] = presets.paper_grid_ratio(kw["n_segments"])
     return Cable(**kw)
@@ -1276,18 +1266,7 @@ def load_config(path: str | os.PathLike) -> RunConfig:
         ConfigError: the file is missing or unreadable, is not valid TOML, or holds
             an invalid configuration.
     """
-    p = Path(path)
-    tomllib = _tomllib()
-    if not p.is_file():
-        raise ConfigError("config", str(path), "no such file" if not p.exists()
-                          else "not a regular file")
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", str(path), f"not valid TOML: {exc}") from exc
-    except OSError as exc:
-        raise ConfigError("config", str(path), f"cannot be read: {exc.strerror}") from exc
+    data = read_toml(path)
     return config_from_dict(data, source=str(path))
 
 
@@ -1336,12 +1315,28 @@ def dump_toml(data: Mapping[str, Any]) -> str:
 
 
 def read_toml(path: str | os.PathLike) -> dict:
-    """The parsed TOML document at ``path`` (ConfigError if missing or invalid)."""
+    """The parsed TOML document at ``path``.
+
+    The file must be UTF-8 text (TOML's encoding; a leading byte-order mark is
+    accepted). Raises ConfigError if it is missing, not a regular file, unreadable, not
+    UTF-8, or not valid TOML.
+    """
     p = Path(path)
+    tomllib = _tomllib()
     if not p.is_file():
-        raise ConfigError("config", str(path), "no such file")
+        raise ConfigError("config", str(path), "no such file" if not p.exists()
+                          else "not a regular file")
     try:
-        with p.open("rb") as fh:
-            return _tomllib().load(fh)
-    except _tomllib().TOMLDecodeError as exc:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError("config", str(path), f"cannot be read: {exc.strerror}") from exc
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise ConfigError("config", str(path), f"is not UTF-8 text (byte 0x{raw[exc.start]:02x} "
+                          f"on line {line}); TOML files are UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise ConfigError("config", str(path), f"not valid TOML: {exc}") from exc

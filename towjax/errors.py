@@ -35,3 +35,14 @@ class SlackCableError(TowjaxError, RuntimeError):
             f"(node 0 is the body end). The Ablow-Schechter model needs T > 0 everywhere; "
             f"reduce the manoeuvre's severity or increase the body's wet weight/drag"
         )
+
+
+class OutOfWaterError(TowjaxError, RuntimeError):
+    """A part of the tow lies above the sea surface or below the seabed, outside the
+    water the model describes (a fully submerged cable and body)."""
+
+    def __init__(self, time: float, what: str, depth: float, limit: str):
+        self.time, self.what, self.depth = time, what, depth
+        super().__init__(f"{what} is {limit} at t = {time:.4f} s (depth {depth:.4g} m): the "
+                         "model holds a submerged cable and body (check buoyancy, mass and "
+                         "current)")

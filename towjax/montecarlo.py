@@ -717,12 +717,11 @@ def to_columns(result: MonteCarloResult) -> dict[str, np.ndarray]:
 
 def _raw_current_table(cfg) -> dict | None:
     """The ``[current]`` table of the file ``cfg`` was read from (None: no such section)."""
-    from towjax.config import _tomllib
+    from towjax.config import read_toml
 
     if cfg.source is None:
         return None
-    with open(cfg.source, "rb") as fh:
-        data = _tomllib().load(fh)
+    data = read_toml(cfg.source)
     table = data.get("current")
     return dict(table) if isinstance(table, Mapping) else None
 

@@ -89,7 +89,11 @@ def steady_summary(steady: SteadyState, system: TowSystem, inputs: Any = None
                    ) -> dict[str, Any]:
     """Scalar summary of a steady state (JSON-ready, SI units).
 
-    Keys: depth_m (body depth below the surface), layback_m, top_tension_N (at the
+    Keys: depth_m (body depth below the surface), layback_m (horizontal distance from
+    the tow point, negative when the body is ahead of the ship: a current faster than
+    the tow), along_track_layback_m (signed distance astern along the ship's velocity),
+    y_offset_m (sideways offset from the ship's track, positive to starboard, the
+    +Y side when towing along +X), top_tension_N (at the
     ship), bottom_tension_N (at the body), top_angle_deg and bottom_angle_deg
     (below the horizontal), n_segments, cable_length_m, ship_speed_m_s,
     body_position_m ([X, Y, Z]), newton_iterations, newton_residual; for a
@@ -107,9 +111,17 @@ def steady_summary(steady: SteadyState, system: TowSystem, inputs: Any = None
     ship = np.asarray(st.ship_position)
     body = np.asarray(system.terminal.body_position(st.z, st.positions[0]))
     angles = angle_below_horizontal(y[[-1, 0], 4], y[[-1, 0], 5])
+    velocity = np.asarray(system.ship.velocity(st.time), dtype=float)[:2]
+    speed = float(np.hypot(*velocity))
+    ahead = velocity / speed if speed > 0.0 else np.array([1.0, 0.0])  # at rest: along X
+    offset = body[:2] - ship[:2]
+    astern = -float(offset @ ahead)
+    starboard = float(ahead[0] * offset[1] - ahead[1] * offset[0])  # Z down: (-a_y, a_x)
     return {
         "depth_m": float(body[2]),
-        "layback_m": float(horizontal_distance(body, ship)),
+        "layback_m": float(np.copysign(horizontal_distance(body, ship), astern)),
+        "along_track_layback_m": astern,
+        "y_offset_m": starboard,
         "top_tension_N": float(y[-1, 0]),
         "bottom_tension_N": float(y[0, 0]),
         "top_angle_deg": float(angles[0]),

@@ -4,14 +4,15 @@ import dataclasses
 
 import numpy as np
 
-from towjax.errors import ConvergenceError, SlackCableError
+from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError
 from towjax.frames import tangent
 
 #: Status codes of a step.
-OK, NOT_CONVERGED, SLACK, NON_FINITE = 0, 1, 2, 3
+OK, NOT_CONVERGED, SLACK, NON_FINITE, OUT_OF_WATER = 0, 1, 2, 3, 4
 #: What each status code means.
 STATUS_TEXT = {OK: "ok", NOT_CONVERGED: "Newton did not converge", SLACK: "cable went slack",
-               NON_FINITE: "non-finite values"}
+               NON_FINITE: "non-finite values",
+               OUT_OF_WATER: "the body or the cable rose above the sea surface"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,8 +115,13 @@ class Results:
 
     @classmethod
     def load(cls, path) -> "Results":
+        names = {f.name for f in dataclasses.fields(cls)} - {"failure", "extra"}
         with np.load(path) as f:
             kw = {k: f[k] for k in f.files if not k.startswith(("failure_", "extra_"))}
+            missing = sorted(names - set(kw))
+            if missing:
+                raise ValueError(f"{path}: not a complete towjax results file (missing "
+                                 f"{', '.join(missing)})")
             failure = {k[len("failure_"):]: f[k].item() for k in f.files
                        if k.startswith("failure_")}
             kw["extra"] = {k[len("extra_"):]: f[k] for k in f.files if k.startswith("extra_")}
@@ -125,6 +131,27 @@ class Results:
             kw[k] = float(kw[k])
         return cls(failure=failure, **kw)
 
+    def until_failure(self) -> "Results":
+        """The part of the run that was computed: after a failed step, the outputs before
+        the failure time (and their steps) only; the results themselves when the run
+        succeeded. (A failed run's arrays hold the last good state, frozen, up to the
+        requested end, so that they stay finite; this drops those rows.)"""
+        if self.status == OK or "time" not in self.failure:
+            return self
+        t_fail = float(self.failure["time"])
+        k = max(int(np.sum(self.t < t_fail - 1e-9 * max(abs(t_fail), 1.0))), 1)
+        n_steps = len(self.step_t)
+        every = n_steps // max(len(self.t) - 1, 1)
+        steps = (k - 1) * every
+        out = {name: getattr(self, name)[:k] for name in
+               ("t", "y", "positions", "z", "body_position", "ship_position")}
+        if len(self.inputs) == len(self.t):
+            out["inputs"] = self.inputs[:k]
+        out.update({name: getattr(self, name)[:steps] for name in
+                    ("step_t", "newton_iterations", "newton_residual", "factorizations")})
+        extra = {key: v[:k] if len(v) == len(self.t) else v for key, v in self.extra.items()}
+        return dataclasses.replace(self, extra=extra, **out)
+
     def raise_for_status(self) -> None:
         """Raise the first failed step's error, if any (SlackCableError, ConvergenceError)."""
         if self.status == OK:
@@ -132,6 +159,9 @@ class Results:
         f = self.failure
         if self.status == SLACK:
             raise SlackCableError(f["time"], f["node"], f["tension"])
+        if self.status == OUT_OF_WATER:
+            raise OutOfWaterError(f["time"], "the body" if f["node"] < 0 else
+                                  f"cable node {f['node']}", f["depth"], "above the sea surface")
         raise ConvergenceError(f["time"], f["residual"], f["iterations"])
 
     def summary(self) -> dict:

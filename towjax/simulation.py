@@ -16,10 +16,18 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from towjax._xla import RUN_COMPILE_OPTIONS
+from towjax import linalg
+from towjax._xla import RUN_COMPILE_OPTIONS, outer_loop_boundary
 from towjax.errors import ConfigError
-from towjax.linalg import BlockFactor, placeholder_factor
-from towjax.results import NON_FINITE, NOT_CONVERGED, OK, SLACK, Results  # noqa: F401
+from towjax.linalg import BlockFactor
+from towjax.results import (  # noqa: F401
+    NON_FINITE,
+    NOT_CONVERGED,
+    OK,
+    OUT_OF_WATER,
+    SLACK,
+    Results,
+)
 from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, implicit_solve
@@ -34,7 +42,7 @@ from towjax.system import (
     prepared,
     step_equations,
 )
-from towjax.validation import validate_inputs, validate_system
+from towjax.validation import time_grid, validate_inputs, validate_system
 
 
 def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array,
@@ -61,12 +69,23 @@ def _finish(scheme: Scheme, system: TowSystem, old: State, dt: Array, ship_veloc
                 positions=node_positions(system.cable, y, ship_pos), ship_position=ship_pos)
     finite = jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
     t_min = jnp.min(y[:, 0])
+    # Under water: the body and every node but the tow point (on the ship) at Z >= 0
+    # (Z down), or no higher than a tow point set above the surface.
+    body_depth = system.terminal.body_position(z, new.positions[0])[2]
+    node_depths = new.positions[:-1, 2]
+    surface = jnp.minimum(0.0, ship_pos[2]) - 1e-6 * system.cable.length
+    shallowest = jnp.argmin(node_depths)
+    body_out = body_depth < surface
+    out = body_out | (node_depths[shallowest] < surface)
     # A slack cable is the usual reason a step fails: report it as such.
     status = jnp.where(~finite, NON_FINITE,
                        jnp.where(t_min <= 0.0, SLACK,
-                                 jnp.where(~converged, NOT_CONVERGED, OK)))
-    return new, dict(status=status, min_tension=t_min,
-                     min_tension_node=jnp.argmin(y[:, 0]).astype(jnp.int32))
+                                 jnp.where(out, OUT_OF_WATER,
+                                           jnp.where(~converged, NOT_CONVERGED, OK))))
+    node = jnp.where(status == OUT_OF_WATER, jnp.where(body_out, -1, shallowest),
+                     jnp.argmin(y[:, 0]))
+    return new, dict(status=status, min_tension=t_min, min_tension_node=node.astype(jnp.int32),
+                     min_depth=jnp.where(body_out, body_depth, node_depths[shallowest]))
 
 
 def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scales,
@@ -90,6 +109,26 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
     stats.update(iterations=res.iterations.astype(jnp.int32), residual=res.residual,
                  factorizations=res.factorizations)
     return new, stats, res.factor
+
+
+def _first_factor(system: TowSystem, scheme: Scheme, scales: Scales, state0: State, dt: Array,
+                  inputs: Schedule, loop) -> BlockFactor:
+    """The factored Jacobian of the first step at its predictor, formed once per run.
+
+    A run that starts at its steady state converges from the predictor, without a
+    Jacobian, for as long as nothing changes; the first step that needs Newton updates
+    then starts from this factor, and the implicit derivatives of those early steps
+    refine against it (:func:`towjax.solver.implicit_solve`) instead of forming a
+    Jacobian each. No derivatives flow through it (it only steers the solves).
+    """
+    y_sc = scales.y()
+    z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
+    u0 = inputs if loop is None else Schedule.constant(inputs.at(state0.time))
+    ctx = _step_context(system, scheme, state0, dt, u0)
+    _, jacobian = step_equations(scheme)
+    mat = jacobian((state0.y + dt * state0.ydot) / y_sc, (state0.z + dt * state0.zdot) / z_sc,
+                   (system, ctx, scales))
+    return lax.stop_gradient(linalg.factor(mat))
 
 
 def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
@@ -122,7 +161,10 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
                             have_fac)
         status, fail, new, ctrl = _record(system, loop, state0.time, dt, k, status, fail, old,
                                           new, st, ctrl)
-        have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
+        # A factor exists once a step has formed one (a run that starts at its steady
+        # state converges from the predictor for a while, without a Jacobian).
+        have_fac = ((status == OK) & options.reuse_jacobian
+                    & (have_fac | (st["factorizations"] > 0)))
         return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
                                                            st["factorizations"], ctrl[1])
 
@@ -133,6 +175,7 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
         fail = jax.tree_util.tree_map(
             lambda f, v: jnp.where(bad, v, f), fail,
             dict(time=new.time, residual=st["residual"], iterations=st["iterations"],
+                 depth=st["min_depth"],
                  node=st["min_tension_node"], tension=st["min_tension"]))
         status = jnp.where(status == OK, st["status"], status)
         # After a failure the state is frozen (outputs stay finite and flagged).
@@ -145,6 +188,10 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
         return status, fail, new, ctrl
 
     def chunk(carry, k):
+        # Keeps this loop (over output intervals) out of XLA's loop fusion: see
+        # towjax._xla.outer_loop_boundary (compile time of gradients).
+        old = carry[0]
+        carry = (dataclasses.replace(old, time=outer_loop_boundary(old.time)), *carry[1:])
         carry, stats = lax.scan(one, carry, k * every + jnp.arange(every))
         if progress:
             jax.debug.callback(_progress_print, k + 1, n_out, carry[0].time)
@@ -153,14 +200,15 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
     if checkpoint:
         chunk = jax.checkpoint(chunk)
     fail0 = dict(time=jnp.zeros(()), residual=jnp.zeros(()), iterations=jnp.int32(0),
+                 depth=jnp.zeros(()),
                  node=jnp.int32(0), tension=jnp.zeros(()))
-    fac0 = placeholder_factor(state0.y, state0.z)
+    fac0 = _first_factor(system, scheme, scales, state0, dt, inputs, loop)
     if loop is None:
         ctrl0 = (jnp.zeros(0), inputs.at(state0.time))
     else:
         ctrl0 = loop.init(inputs.at(state0.time),
                           system.terminal.measure(state0.z, state0.positions[0]), state0.time)
-    carry0 = (state0, fac0, jnp.bool_(False), jnp.int32(OK), fail0, ctrl0)
+    carry0 = (state0, fac0, jnp.bool_(True), jnp.int32(OK), fail0, ctrl0)
     (final, _, _, status, fail, _), (states, stats) = lax.scan(chunk, carry0, jnp.arange(n_out))
     return states, stats, status, fail
 
@@ -206,11 +254,20 @@ def _progress_print(k, n, t):
     progress_bar(k, n, f"t = {float(t):9.2f} s")
 
 
-def _check_positive(name: str, value: float) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v <= 0.0:
-        raise ConfigError(name, value, "must be a finite number > 0")
-    return v
+def _check_initial(system: TowSystem, initial) -> None:
+    """``initial`` is a steady state (or state) of this system: same nodes, same terminal."""
+    state = getattr(initial, "state", None)
+    y, z = getattr(state, "y", None), getattr(state, "z", None)
+    if y is None or z is None:
+        raise ConfigError("initial", type(initial).__name__,
+                          "must be a SteadyState (from towjax.steady_state)")
+    nodes = system.cable.n_segments + 1
+    n_z = system.terminal.n_unknowns
+    if jnp.shape(y) != (nodes, 6) or jnp.shape(z) != (n_z,):
+        raise ConfigError("initial", f"a steady state of {jnp.shape(y)[0] - 1} segments and "
+                          f"{jnp.shape(z)[0]} terminal unknowns",
+                          f"belongs to another system: this one has {nodes - 1} segments and "
+                          f"{n_z} terminal unknowns ({type(system.terminal).__name__})")
 
 
 def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float,
@@ -240,17 +297,10 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     """
     validate_system(system)
     validate_inputs(system.terminal, inputs)
-    dt = _check_positive("dt", dt)
-    t_end = _check_positive("t_end", t_end)
-    output_interval = dt if output_interval is None else _check_positive(
-        "output_interval", output_interval)
-    every = int(round(output_interval / dt))
-    if every < 1 or abs(every * dt - output_interval) > 1e-9 * output_interval:
-        raise ConfigError("output_interval", output_interval, f"must be a multiple of dt = {dt}")
-    n_out = int(round(t_end / output_interval))
-    if n_out < 1 or abs(n_out * output_interval - t_end) > 1e-9 * t_end:
-        raise ConfigError("t_end", t_end,
-                          f"must be a whole multiple of output_interval = {output_interval}")
+    _check_initial(system, initial)
+    n_out, every = time_grid(dt, t_end, output_interval,
+                             n_nodes=system.cable.n_segments + 1)
+    dt = float(dt)
     scheme = BoxScheme() if scheme is None else scheme
     options = NewtonOptions() if options is None else options
     inputs = as_schedule(inputs)
@@ -279,7 +329,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     extra = ({k: np.asarray(v) for k, v in describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
              if describe is not None else {})
     status = int(status)
-    failure = {k: float(v) if k in ("time", "residual", "tension") else int(v)
+    failure = {k: float(v) if k in ("time", "residual", "tension", "depth") else int(v)
                for k, v in fail.items()} if status != OK else {}
     res = Results(
         t=times, y=with_initial(state0.y, states.y),

@@ -13,6 +13,7 @@ Two variants share one loop:
 """
 
 import dataclasses
+import math
 from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
@@ -58,6 +59,22 @@ class NewtonOptions:
     reuse_jacobian: bool = dataclasses.field(default=True, metadata=dict(static=True))
     refresh_ratio: float = 0.2
     batch_axis: str | None = dataclasses.field(default=None, metadata=dict(static=True))
+
+    def __post_init__(self):
+        from towjax.errors import ConfigError
+
+        # Checked when given as numbers (inside traced code the leaves are arrays).
+        if isinstance(self.tol, int | float) and not (math.isfinite(self.tol)
+                                                      and self.tol > 0.0):
+            raise ConfigError("NewtonOptions.tol", self.tol, "must be a finite number > 0")
+        if isinstance(self.refresh_ratio, int | float) and not (
+                math.isfinite(self.refresh_ratio) and 0.0 < self.refresh_ratio <= 1.0):
+            raise ConfigError("NewtonOptions.refresh_ratio", self.refresh_ratio,
+                              "must lie in (0, 1]")
+        if (isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int)
+                or self.max_iterations < 1):
+            raise ConfigError("NewtonOptions.max_iterations", self.max_iterations,
+                              "must be an integer >= 1")
 
 
 @jax.tree_util.register_dataclass
@@ -264,6 +281,47 @@ def _implicit(residual, jacobian, options, params, y_guess, z_guess, factor, hav
                         y_guess, z_guess, options, factor, have_factor, member)
 
 
+#: Refinement of the implicit derivative's linear solves: stop when the residual of
+#: the linear system is below ``_REFINE_RTOL`` times its right-hand side (max norms),
+#: or after ``_REFINE_MAX`` corrections; then a Jacobian is formed at the solution.
+_REFINE_RTOL = 1e-12
+_REFINE_MAX = 16
+
+
+def _refine(apply_op: Callable, precondition: Callable, fresh: Callable, b: Array,
+            have_factor: Array) -> Array:
+    """x with ``apply_op(x) = b``, by iterative refinement preconditioned with a factor.
+
+    ``precondition`` solves with the Newton solve's last factor, formed at an earlier
+    iterate (or step), so it is a close approximation of the operator: each correction
+    costs one application of the operator (a Jacobian-vector product of the residual, or
+    its transpose) and one block solve, and the error shrinks by about the contraction
+    the Newton iteration had with that factor (at most ``refresh_ratio``). If
+    ``_REFINE_MAX`` corrections do not reach the tolerance, ``fresh()`` supplies a
+    preconditioner from a Jacobian factored at the solution (a direct solve, as
+    without refinement) and the refinement goes on from there.
+    """
+    scale = jnp.max(jnp.abs(b))
+
+    def run(pre, x, r, limit):
+        def cond(c):
+            return (c[2] < limit) & (jnp.max(jnp.abs(c[1])) > _REFINE_RTOL * scale)
+
+        def body(c):
+            x = c[0] + pre(c[1])
+            return x, b - apply_op(x), c[2] + 1
+
+        return lax.while_loop(cond, body, (x, r, jnp.int32(0)))
+
+    x, r, _ = run(precondition, jnp.zeros_like(b), b,
+                       jnp.where(have_factor, _REFINE_MAX, 0))
+    # Rarely taken (a zero- or one-iteration loop, so the fresh factor is formed only then).
+    done = jnp.max(jnp.abs(r)) <= _REFINE_RTOL * scale
+    x, r = lax.while_loop(lambda c: ~c[2], lambda c: (*run(fresh(), c[0], c[1], 4)[:2],
+                                                      jnp.bool_(True)), (x, r, done))[:2]
+    return x
+
+
 @_implicit.defjvp
 def _implicit_jvp(residual, jacobian, primals, tangents):
     options, params, y_guess, z_guess, factor, have_factor = primals
@@ -272,17 +330,35 @@ def _implicit_jvp(residual, jacobian, primals, tangents):
     # Implicit function theorem at the solution: J dx = -(dF/dparams) dparams. The
     # guess, the factor and the options only steer the iteration: no tangent.
     _, dF = jax.jvp(lambda p: residual(y, z, p), (params,), (tangents[1],))
-    mat = jacobian(y, z, params)
-    fac = linalg.factor(mat)  # at the solution, not the chord factor
+    # J (in the solver's layout of the unknowns) as a linear map: no Jacobian formed.
+    _, lin = jax.linearize(lambda y_, z_: residual(y_, z_, params), y, z)
     # One flat right-hand side: custom_linear_solve transposes only an all-linear b
     # (a block of dF can be a known zero, e.g. the cable rows for a vehicle parameter).
     n = dF[0].size
     split = lambda v: (v[:n].reshape(dF[0].shape), v[n:])  # noqa: E731
     flat = lambda a, b: jnp.concatenate([a.ravel(), b])  # noqa: E731
+    # The Newton solve's last factor: a placeholder if none was ever formed (a run that
+    # starts at its steady state converges from the predictor, without a Jacobian).
+    fac = out.factor
+    have = jnp.asarray(have_factor) | (out.factorizations > 0)
+
+    def fresh():
+        at_solution = linalg.factor(jacobian(y, z, params))
+        return at_solution
+
+    def solve(matvec, b):
+        return _refine(matvec, lambda r: flat(*linalg.solve(fac, *split(r))),
+                       lambda: (lambda f: lambda r: flat(*linalg.solve(f, *split(r))))(fresh()),
+                       b, have)
+
+    def transpose_solve(vecmat, b):
+        return _refine(vecmat, lambda r: flat(*linalg.solve_transposed(fac, *split(r))),
+                       lambda: (lambda f: lambda r: flat(*linalg.solve_transposed(
+                           f, *split(r))))(fresh()), b, have)
+
     dx = lax.custom_linear_solve(
-        lambda v: flat(*linalg.apply(mat, *split(v))), -flat(*dF),
-        solve=lambda _, b: flat(*linalg.solve(fac, *split(b))),
-        transpose_solve=lambda _, b: flat(*linalg.solve_transposed(fac, *split(b))))
+        lambda v: flat(*lin(*from_solver_layout(*split(v)))), -flat(*dF),
+        solve=solve, transpose_solve=transpose_solve)
     dx = split(dx)
     dy, dz = from_solver_layout(*dx)
     t_out = jax.tree_util.tree_map(_zero_tangent, out)
@@ -296,9 +372,14 @@ def implicit_solve(residual: Callable, jacobian: Callable, params, y_guess: Arra
     """:func:`newton_solve` of ``residual(y, z, params) = 0``, differentiable in ``params``.
 
     The solve itself is not differentiated (no unrolled iterations): derivatives of
-    the solution come from the implicit function theorem, dx/dp = -J^{-1} dF/dp, with
-    J factored once at the solution by the same block solver; reverse mode uses
-    :func:`towjax.linalg.solve_transposed` (through ``lax.custom_linear_solve``).
+    the solution come from the implicit function theorem, J dx/dp = -dF/dp at the
+    solution. The linear system is solved by iterative refinement preconditioned with
+    the Newton solve's own last factor (J applied as a Jacobian-vector product of the
+    residual, or its transpose in reverse mode, and one block solve per correction,
+    to a residual of 1e-12 relative; usually 1-8 corrections), with a Jacobian formed
+    and factored at the solution only when no factor exists or the refinement does
+    not converge; reverse mode uses :func:`towjax.linalg.solve_transposed` (through
+    ``lax.custom_linear_solve``).
     Both ``jax.jvp``/``jacfwd`` and ``jax.grad``/``vjp`` work. Only ``y`` and ``z`` of
     the result carry derivatives; the guess, ``factor`` and ``options`` have none.
 

@@ -23,7 +23,7 @@ import numpy as np
 from jax import Array, lax
 
 from towjax.cable import cable_residual
-from towjax.errors import ConvergenceError, SlackCableError
+from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError
 from towjax.frames import cable_frame
 from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
@@ -49,7 +49,7 @@ class SteadyState:
     Attributes:
         state: the :class:`~towjax.system.State` at t = 0 (rates zero).
         scales: reference magnitudes used by the Newton solves.
-        newton_iterations: Newton updates of the discrete polish.
+        newton_iterations: Newton updates of the discrete polish (all its passes).
         newton_residual: final max |scaled residual|.
     """
 
@@ -219,8 +219,10 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
     if not np.isfinite(float(t_min)) or float(t_min) <= 0.0:
         raise SlackCableError(0.0, int(j), float(t_min))
 
+    iterations = 0  # Newton updates of every polish pass
     for _ in range(max_passes):
         new, res = polish(system, state, scales, inputs, scheme, options)
+        iterations += int(res.iterations)
         if not bool(res.converged):
             raise ConvergenceError(0.0, float(res.residual), int(res.iterations),
                                    what="steady state")
@@ -232,8 +234,29 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
     if tension.min() <= 0.0:
         j = int(np.argmin(tension))
         raise SlackCableError(0.0, j, float(tension[j]))
-    return SteadyState(state=state, scales=scales, newton_iterations=res.iterations,
+    _check_in_water(system, state)
+    return SteadyState(state=state, scales=scales, newton_iterations=jnp.asarray(iterations),
                        newton_residual=res.residual)
+
+
+def _check_in_water(system: TowSystem, state: State) -> None:
+    """The body and the cable below the tow point are under water (Z >= 0, Z down) and
+    above the seabed of a current that has one (OutOfWaterError otherwise)."""
+    body = np.asarray(system.terminal.body_position(state.z, state.positions[0]))
+    depths = np.asarray(state.positions)[:-1, 2]  # without the tow point (on the ship)
+    surface = min(0.0, float(np.asarray(state.ship_position)[2]))
+    tol = 1e-6 * float(system.cable.length)
+    if body[2] < -tol:
+        raise OutOfWaterError(float(state.time), "the body", float(body[2]),
+                              "above the sea surface")
+    if depths.min() < surface - tol:
+        j = int(np.argmin(depths))
+        raise OutOfWaterError(float(state.time), f"cable node {j}", float(depths[j]),
+                              "above the sea surface")
+    seabed = getattr(system.current, "seabed_depth", None)
+    if seabed is not None and body[2] > float(seabed):
+        raise OutOfWaterError(float(state.time), "the body", float(body[2]),
+                              f"below the seabed (current.seabed_depth = {float(seabed):g} m)")
 
 
 def steady_state_traced(system: TowSystem, inputs: Array | None = None, *,
@@ -265,8 +288,10 @@ def steady_state_traced(system: TowSystem, inputs: Array | None = None, *,
     # The guess only steers Newton (and, for currents varying in space, sets where they
     # are sampled): no derivatives through the shooting.
     state = lax.stop_gradient(state)
+    iterations = jnp.int32(0)
     for _ in range(passes):
         state, res = polish(system, state, scales, inputs, scheme, options)
+        iterations = iterations + res.iterations
     ok = res.converged & (jnp.min(state.y[:, 0]) > 0.0) & (T0 > 0.0)
-    return SteadyState(state=state, scales=scales, newton_iterations=res.iterations,
+    return SteadyState(state=state, scales=scales, newton_iterations=iterations,
                        newton_residual=res.residual), ok

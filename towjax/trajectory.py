@@ -14,14 +14,13 @@ number.
 """
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from towjax.errors import ConfigError, TowjaxError
+from towjax.errors import TowjaxError
 from towjax.results import OK, STATUS_TEXT
 from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
@@ -29,6 +28,7 @@ from towjax.simulation import rollout
 from towjax.solver import NewtonOptions
 from towjax.steady import SteadyState, steady_state_traced
 from towjax.system import TowSystem
+from towjax.validation import time_grid
 
 
 @jax.tree_util.register_dataclass
@@ -69,18 +69,8 @@ class Trajectory:
 
 
 def _counts(dt: float, t_end: float, output_interval: float) -> tuple[int, int]:
-    for name, v in (("dt", dt), ("t_end", t_end), ("output_interval", output_interval)):
-        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-            raise ConfigError(name, v, "must be a finite number > 0 (a Python float: it "
-                              "sets the number of steps)")
-    every = int(round(output_interval / dt))
-    if every < 1 or abs(every * dt - output_interval) > 1e-9 * output_interval:
-        raise ConfigError("output_interval", output_interval, f"must be a multiple of dt = {dt}")
-    n_out = int(round(t_end / output_interval))
-    if n_out < 1 or abs(n_out * output_interval - t_end) > 1e-9 * t_end:
-        raise ConfigError("t_end", t_end,
-                          f"must be a whole multiple of output_interval = {output_interval}")
-    return n_out, every
+    """(n_out, every) of Python floats (they set the number of steps: not traced)."""
+    return time_grid(dt, t_end, output_interval)
 
 
 def closed_loop_run(system: TowSystem, loop, inputs: Array, *, dt: float, t_end: float,

@@ -63,6 +63,81 @@ __all__ = [
 SYMMETRY_RTOL = 1e-9
 
 
+#: Runs longer than this many steps are refused before compiling (a typo in dt is the
+#: usual cause); ``TOWJAX_MAX_STEPS`` raises the bound.
+MAX_STEPS = 50_000_000
+#: The most memory the stored outputs of a run may take, bytes (``TOWJAX_MAX_OUTPUT_GB``).
+MAX_OUTPUT_BYTES = 8 * 2**30
+
+
+def _env_bound(name: str, default: float) -> float:
+    import os
+
+    raw = os.environ.get(name, "").strip()
+    if not raw:
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(name, raw, "must be a number > 0")
+    return value
+
+
+def time_grid(dt: Any, t_end: Any, output_interval: Any = None, *, prefix: str = "",
+              n_nodes: int | None = None) -> tuple[int, int]:
+    """The run's time grid: ``(n_out, every)``, outputs and steps per output.
+
+    dt, t_end and output_interval (None: every step) are finite numbers > 0 (s),
+    output_interval a whole multiple of dt and t_end of output_interval; the number of
+    steps is at most :data:`MAX_STEPS` and, with ``n_nodes``, the stored outputs
+    (nodes x 9 values) at most :data:`MAX_OUTPUT_BYTES`. Errors name
+    ``prefix + "dt"`` etc. (``"simulation."`` for a configuration file).
+    """
+    values = {}
+    for name, v in (("dt", dt), ("t_end", t_end), ("output_interval", output_interval)):
+        if v is None and name == "output_interval":
+            values[name] = None
+            continue
+        if is_traced(v):
+            raise ConfigError(f"{prefix}{name}", "a traced value", "must be a concrete number "
+                              "(it sets the number of steps, fixed when compiling)")
+        if not isinstance(v, bool) and not isinstance(v, numbers.Real) and np.ndim(v) == 0:
+            try:  # a NumPy or JAX scalar
+                v = float(v)
+            except (TypeError, ValueError):
+                pass
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
+                or not v > 0.0:
+            raise ConfigError(f"{prefix}{name}", v, "must be a finite number > 0 (s)")
+        values[name] = float(v)
+    dt, t_end, output_interval = values["dt"], values["t_end"], values["output_interval"]
+    interval = dt if output_interval is None else output_interval
+    every = round(interval / dt)
+    if every < 1 or abs(every * dt - interval) > 1e-9 * interval:
+        raise ConfigError(f"{prefix}output_interval", output_interval,
+                          f"must be a whole multiple of {prefix}dt = {dt:g} s")
+    n_out = round(t_end / interval)
+    if n_out < 1 or abs(n_out * interval - t_end) > 1e-9 * t_end:
+        raise ConfigError(f"{prefix}t_end", t_end,
+                          f"must be a whole multiple of the output interval {interval:g} s")
+    n_steps = n_out * every
+    max_steps = _env_bound("TOWJAX_MAX_STEPS", MAX_STEPS)
+    if n_steps > max_steps:
+        raise ConfigError(f"{prefix}dt", dt, f"gives {n_steps:,} steps to t_end = {t_end:g} s, "
+                          f"more than {int(max_steps):,} (set TOWJAX_MAX_STEPS to allow more)")
+    if n_nodes is not None:
+        size = (n_out + 1) * n_nodes * 9 * 8
+        max_bytes = _env_bound("TOWJAX_MAX_OUTPUT_GB", MAX_OUTPUT_BYTES / 2**30) * 2**30
+        if size > max_bytes:
+            raise ConfigError(f"{prefix}output_interval", interval,
+                              f"stores {n_out + 1:,} outputs of {n_nodes} nodes "
+                              f"({size / 2**30:.1f} GB), more than {max_bytes / 2**30:g} GB "
+                              "(a longer output interval, or set TOWJAX_MAX_OUTPUT_GB)")
+    return int(n_out), int(every)
+
+
 def is_traced(value: Any) -> bool:
     """True if ``value`` is (or contains) a JAX tracer, i.e. has no concrete value."""
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(value))
@@ -330,6 +405,10 @@ def validate_inputs(terminal: Any, inputs: Any, prefix: str = "controls") -> Any
             raise ConfigError(prefix, count,
                               f"gives {count} deflection(s), but the vehicle has {len(names)} "
                               "movable fin(s)" + (f" ({', '.join(names)})" if names else ""))
+    elif count:  # a point body or an anchor has no inputs: they would be ignored
+        raise ConfigError(prefix, count, f"gives {count} input(s), but a "
+                          f"{type(terminal).__name__} takes none (only a vehicle's movable "
+                          "fins take deflections)")
     return inputs
 
 
