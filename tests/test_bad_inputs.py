@@ -205,3 +205,10 @@ def test_a_seabed_above_the_body_is_refused():
     current = tj.PowerLawCurrent(surface_velocity=np.array([0.3, 0.0]), seabed_depth=10.0)
     with pytest.raises(tj.OutOfWaterError, match="below the seabed"):
         tj.steady_state(sphere_system(20, current=current))
+
+
+def test_loading_an_incomplete_results_file_names_what_is_missing(tmp_path):
+    path = tmp_path / "partial.npz"
+    np.savez(path, t=np.zeros(2), y=np.zeros((2, 3, 6)))
+    with pytest.raises(ValueError, match="not a complete towjax results file.*status"):
+        tj.Results.load(path)

@@ -19,7 +19,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = ROOT / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
-CELL_TIMEOUT_S = 600
+#: Per cell. The longest quick-mode cell is notebook 05's robust tuning (a batched
+#: whole-run gradient: ~11 min to compile and run on 2 cores while another test file
+#: runs on the other core, 2026-12-17); nbclient's default of 600 s stopped it.
+CELL_TIMEOUT_S = 1500
 
 
 #: Notebooks whose quick mode takes a minute or more on 2 cores (03-05 compile
