@@ -212,3 +212,20 @@ def test_loading_an_incomplete_results_file_names_what_is_missing(tmp_path):
     np.savez(path, t=np.zeros(2), y=np.zeros((2, 3, 6)))
     with pytest.raises(ValueError, match="not a complete towjax results file.*status"):
         tj.Results.load(path)
+
+
+def test_csv_files_read_back_exactly(tmp_path):
+    """Every number written to CSV round-trips float64 (62/11 was written 5.636364)."""
+    from towjax.cli import _write_csv
+    from towjax.controller import surface_csv
+
+    rng = np.random.default_rng(1)
+    values = np.concatenate([[62.0 / 11.0, 1.0 / 3.0, np.pi * 1e-300, 2.0**60 + 1.0],
+                             rng.standard_normal(20) * 10.0 ** rng.integers(-8, 9, 20)])
+    _write_csv(tmp_path / "a.csv", {"x_m": values, "y_N": -values})
+    back = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(back[:, 0], values)
+    np.testing.assert_array_equal(back[:, 1], -values)
+    z = np.full((19, 19), 62.0 / 11.0) * np.linspace(-1.0, 1.0, 19)[:, None]
+    rows = surface_csv(z).strip().splitlines()[1:]
+    np.testing.assert_array_equal(np.array([[float(v) for v in r.split(",")[1:]] for r in rows]), z)

@@ -55,7 +55,7 @@ import towjax
 from towjax.config import MAX_SEGMENTS, RunConfig, load_config, make_scheme
 from towjax.errors import ConfigError, TowjaxError
 from towjax.postprocess import DOF_NAMES, steady_shape, steady_summary, vehicle_properties
-from towjax.results import OK, STATUS_TEXT
+from towjax.results import CSV_FORMAT, OK, STATUS_TEXT
 from towjax.schedules import as_schedule
 from towjax.vehicle import Vehicle
 
@@ -130,7 +130,7 @@ def _write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=CSV_FORMAT)
 
 
 def _steady(cfg: RunConfig):

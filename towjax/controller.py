@@ -573,10 +573,11 @@ def step(params: FuzzyParams | PIDParams, state: ControllerState, t: Array, dt: 
 
 
 def surface_csv(z: np.ndarray) -> str:
-    """CSV text of a (19, 19) surface: header ``dE\\E,-9,...,9``, one row per dE."""
+    """CSV text of a (19, 19) surface: header ``dE\\E,-9,...,9``, one row per dE (values
+    written so that they read back exactly)."""
     lines = ["dE\\E," + ",".join(str(int(g)) for g in GRADES)]
     for j, g in enumerate(GRADES):
-        lines.append(f"{int(g)}," + ",".join(f"{v:.6f}" for v in z[j]))
+        lines.append(f"{int(g)}," + ",".join(repr(float(v)) for v in z[j]))  # round-trips
     return "\n".join(lines) + "\n"
 
 

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import presets
-from towjax.results import Results
+from towjax.results import CSV_FORMAT, Results
 from towjax.simulation import simulate
 from towjax.steady import steady_state
 
@@ -168,7 +168,7 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path, *, start_s: float = 
             "delta_tail_deg": res.extra["delta_tail_deg"], "top_tension_N": res.top_tension,
             "bottom_tension_N": res.bottom_tension, "layback_m": res.layback}
     np.savetxt(out / "timeseries.csv", np.column_stack(list(cols.values())), delimiter=",",
-               header=",".join(cols), comments="", fmt="%.10g")
+               header=",".join(cols), comments="", fmt=CSV_FORMAT)
     summary = paper_metrics(res, cmd, limit_deg=limit_deg, from_s=from_s)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

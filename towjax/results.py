@@ -7,6 +7,10 @@ import numpy as np
 from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError
 from towjax.frames import tangent
 
+#: printf format of every number towjax writes to CSV: 17 significant digits, so that
+#: reading a file back gives the float64 values exactly.
+CSV_FORMAT = "%.17g"
+
 #: Status codes of a step.
 OK, NOT_CONVERGED, SLACK, NON_FINITE, OUT_OF_WATER = 0, 1, 2, 3, 4
 #: What each status code means.
@@ -103,7 +107,7 @@ class Results:
         names = list(cols)
         data = np.column_stack([cols[k] for k in names])
         np.savetxt(path, data, delimiter=",", header=",".join(names), comments="",
-                   fmt="%.10g")
+                   fmt=CSV_FORMAT)
 
     def save(self, path) -> None:
         """Save all arrays to a compressed ``.npz``."""
