@@ -126,7 +126,7 @@ def test_a_tow_out_of_the_water_is_flagged(sphere50):
     def status(y):
         _, stats = _finish(BoxScheme(), system, st, dt, system.ship.velocity(dt), y, st.z,
                            jnp.bool_(True))
-        return int(stats["status"]), int(stats["min_tension_node"]), float(stats["min_depth"])
+        return int(stats["status"]), int(stats["node"]), float(stats["min_depth"])
 
     assert status(st.y)[0] == 0
     code, node, depth = status(st.y.at[:, 4].multiply(-1.0))

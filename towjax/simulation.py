@@ -84,7 +84,7 @@ def _finish(scheme: Scheme, system: TowSystem, old: State, dt: Array, ship_veloc
                                            jnp.where(~converged, NOT_CONVERGED, OK))))
     node = jnp.where(status == OUT_OF_WATER, jnp.where(body_out, -1, shallowest),
                      jnp.argmin(y[:, 0]))
-    return new, dict(status=status, min_tension=t_min, min_tension_node=node.astype(jnp.int32),
+    return new, dict(status=status, min_tension=t_min, node=node.astype(jnp.int32),
                      min_depth=jnp.where(body_out, body_depth, node_depths[shallowest]))
 
 
@@ -161,10 +161,8 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
                             have_fac)
         status, fail, new, ctrl = _record(system, loop, state0.time, dt, k, status, fail, old,
                                           new, st, ctrl)
-        # A factor exists once a step has formed one (a run that starts at its steady
-        # state converges from the predictor for a while, without a Jacobian).
-        have_fac = ((status == OK) & options.reuse_jacobian
-                    & (have_fac | (st["factorizations"] > 0)))
+        # The run starts with a factor (_first_factor); after a failure none is reused.
+        have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
         return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
                                                            st["factorizations"], ctrl[1])
 
@@ -176,7 +174,7 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
             lambda f, v: jnp.where(bad, v, f), fail,
             dict(time=new.time, residual=st["residual"], iterations=st["iterations"],
                  depth=st["min_depth"],
-                 node=st["min_tension_node"], tension=st["min_tension"]))
+                 node=st["node"], tension=st["min_tension"]))
         status = jnp.where(status == OK, st["status"], status)
         # After a failure the state is frozen (outputs stay finite and flagged).
         keep = status != OK
@@ -254,13 +252,12 @@ def _progress_print(k, n, t):
     progress_bar(k, n, f"t = {float(t):9.2f} s")
 
 
-def _check_initial(system: TowSystem, initial) -> None:
-    """``initial`` is a steady state (or state) of this system: same nodes, same terminal."""
-    state = getattr(initial, "state", None)
-    y, z = getattr(state, "y", None), getattr(state, "z", None)
-    if y is None or z is None:
+def _check_initial(system: TowSystem, initial: SteadyState) -> None:
+    """``initial`` is a steady state of this system: same nodes, same terminal."""
+    if not isinstance(initial, SteadyState):
         raise ConfigError("initial", type(initial).__name__,
                           "must be a SteadyState (from towjax.steady_state)")
+    y, z = initial.state.y, initial.state.z
     nodes = system.cable.n_segments + 1
     n_z = system.terminal.n_unknowns
     if jnp.shape(y) != (nodes, 6) or jnp.shape(z) != (n_z,):

@@ -24,6 +24,7 @@ import numpy as np
 from jax import Array, lax
 
 from towjax import linalg
+from towjax.errors import ConfigError
 from towjax.system import from_solver_layout, to_solver_layout
 
 
@@ -61,8 +62,6 @@ class NewtonOptions:
     batch_axis: str | None = dataclasses.field(default=None, metadata=dict(static=True))
 
     def __post_init__(self):
-        from towjax.errors import ConfigError
-
         # Checked when given as numbers (inside traced code the leaves are arrays).
         if isinstance(self.tol, int | float) and not (math.isfinite(self.tol)
                                                       and self.tol > 0.0):
@@ -313,8 +312,7 @@ def _refine(apply_op: Callable, precondition: Callable, fresh: Callable, b: Arra
 
         return lax.while_loop(cond, body, (x, r, jnp.int32(0)))
 
-    x, r, _ = run(precondition, jnp.zeros_like(b), b,
-                       jnp.where(have_factor, _REFINE_MAX, 0))
+    x, r, _ = run(precondition, jnp.zeros_like(b), b, jnp.where(have_factor, _REFINE_MAX, 0))
     # Rarely taken (a zero- or one-iteration loop, so the fresh factor is formed only then).
     done = jnp.max(jnp.abs(r)) <= _REFINE_RTOL * scale
     x, r = lax.while_loop(lambda c: ~c[2], lambda c: (*run(fresh(), c[0], c[1], 4)[:2],
@@ -342,23 +340,19 @@ def _implicit_jvp(residual, jacobian, primals, tangents):
     fac = out.factor
     have = jnp.asarray(have_factor) | (out.factorizations > 0)
 
-    def fresh():
-        at_solution = linalg.factor(jacobian(y, z, params))
-        return at_solution
+    def refined(block_solve):
+        """A solve of custom_linear_solve: refinement with ``block_solve`` (J or J^T)."""
+        def with_factor(f):
+            return lambda r: flat(*block_solve(f, *split(r)))
 
-    def solve(matvec, b):
-        return _refine(matvec, lambda r: flat(*linalg.solve(fac, *split(r))),
-                       lambda: (lambda f: lambda r: flat(*linalg.solve(f, *split(r))))(fresh()),
-                       b, have)
+        def fresh():
+            return with_factor(linalg.factor(jacobian(y, z, params)))
 
-    def transpose_solve(vecmat, b):
-        return _refine(vecmat, lambda r: flat(*linalg.solve_transposed(fac, *split(r))),
-                       lambda: (lambda f: lambda r: flat(*linalg.solve_transposed(
-                           f, *split(r))))(fresh()), b, have)
+        return lambda op, b: _refine(op, with_factor(fac), fresh, b, have)
 
     dx = lax.custom_linear_solve(
         lambda v: flat(*lin(*from_solver_layout(*split(v)))), -flat(*dF),
-        solve=solve, transpose_solve=transpose_solve)
+        solve=refined(linalg.solve), transpose_solve=refined(linalg.solve_transposed))
     dx = split(dx)
     dy, dz = from_solver_layout(*dx)
     t_out = jax.tree_util.tree_map(_zero_tangent, out)
