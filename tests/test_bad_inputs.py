@@ -123,6 +123,8 @@ CLI_CASES = [
     ("montecarlo {paper} --n 2 --param mass --out {out}", "--param"),
     ("montecarlo {paper} --n 2 --out {file}", "--out"),
     ("montecarlo {paper} --n 2 --t-end inf --out {out}", "--t-end"),
+    ("trim {paper} --depth 1e6", "cable's length"),
+    ("trim {paper} --depth -5", "--depth"),
 ]
 
 
@@ -141,6 +143,58 @@ def test_bad_command_line_is_one_clear_error(line, field, configs, tmp_path, cap
     assert "Traceback" not in captured.err
     assert not out.exists() or not any(out.iterdir()), "files left behind"
     assert (configs / "existing_file").read_text() == "keep me\n"
+
+
+def test_results_in_the_configs_directory_are_replaced_only_when_asked(tmp_path, capsys):
+    """``[output] directory`` of a config may point anywhere: an earlier run's files
+    there are kept (exit 2, before any computation) unless ``--force``; where the
+    files went is printed."""
+    there = tmp_path / "elsewhere"
+    there.mkdir()
+    (there / "summary.json").write_text("{}\n")
+    cfg = tmp_path / "c.toml"
+    text = _with(SPHERE.read_text(), "n_segments = 100", "n_segments = 20")
+    cfg.write_text(text + f'\n[output]\ndirectory = "{there}"\nplots = false\n')
+    assert main(["run", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "output.directory" in err and "--force" in err and "summary.json" in err
+    assert (there / "summary.json").read_text() == "{}\n"
+    assert main(["run", str(cfg), "--force", "--t-end", "100", "--no-progress",
+                 "--netcdf"]) == 0
+    err = capsys.readouterr().err
+    assert (f"wrote {there.resolve()}/ (timeseries.csv, summary.json, results.npz, "
+            "results.nc)") in err
+    assert (there / "summary.json").read_text() != "{}\n"
+    # NetCDF (the towjax[netcdf] extra): the same results as the .npz, with units, the
+    # configuration's text and the run's status as attributes
+    xr = pytest.importorskip("xarray")
+    from towjax import netcdf
+
+    npz = tj.Results.load(there / "results.npz")
+    back = netcdf.read(there / "results.nc")
+    for f in dataclasses.fields(tj.Results):
+        a, b = getattr(npz, f.name), getattr(back, f.name)
+        if isinstance(a, dict):
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), f.name
+        else:
+            assert np.array_equal(a, b), f.name
+    with xr.open_dataset(there / "results.nc") as ds:
+        assert ds["tension"].dims == ("time", "node") and ds["tension"].attrs["units"] == "N"
+        assert ds["depth"].attrs["units"] == "m" and ds["time"].attrs["units"] == "s"
+        assert ds.attrs["config"] == cfg.read_text() and ds.attrs["status"] == 0
+        assert ds.attrs["requested_t_end_s"] == 100.0
+        np.testing.assert_array_equal(ds["layback"].values, npz.layback)
+
+
+def test_netcdf_without_the_extra_is_refused_before_computing(tmp_path, capsys, monkeypatch):
+    from towjax import netcdf
+
+    monkeypatch.setattr(netcdf, "available", lambda: False)
+    out = tmp_path / "out"
+    assert main(["run", str(SPHERE), "--out", str(out), "--netcdf"]) == 2
+    err = capsys.readouterr().err
+    assert "--netcdf" in err and "towjax[netcdf]" in err and "Traceback" not in err
+    assert not out.exists()
 
 
 def test_a_byte_order_mark_is_accepted(tmp_path):
@@ -216,16 +270,15 @@ def test_loading_an_incomplete_results_file_names_what_is_missing(tmp_path):
 
 def test_csv_files_read_back_exactly(tmp_path):
     """Every number written to CSV round-trips float64 (62/11 was written 5.636364)."""
-    from towjax.cli import _write_csv
-    from towjax.controller import surface_csv
+    from towjax.files import control_surface_csv, write_csv
 
     rng = np.random.default_rng(1)
     values = np.concatenate([[62.0 / 11.0, 1.0 / 3.0, np.pi * 1e-300, 2.0**60 + 1.0],
                              rng.standard_normal(20) * 10.0 ** rng.integers(-8, 9, 20)])
-    _write_csv(tmp_path / "a.csv", {"x_m": values, "y_N": -values})
+    write_csv(tmp_path / "a.csv", {"x_m": values, "y_N": -values})
     back = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 0], values)
     np.testing.assert_array_equal(back[:, 1], -values)
     z = np.full((19, 19), 62.0 / 11.0) * np.linspace(-1.0, 1.0, 19)[:, None]
-    rows = surface_csv(z).strip().splitlines()[1:]
+    rows = control_surface_csv(z).strip().splitlines()[1:]
     np.testing.assert_array_equal(np.array([[float(v) for v in r.split(",")[1:]] for r in rows]), z)

@@ -85,7 +85,7 @@ def test_second_process_reads_the_programs_the_first_wrote(tmp_path):
     env = dict(TOWJAX_CACHE_DIR=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     first = _python(RUN, **env)
     written = _entries(cache)
-    assert any("rollout" in f for f in written), written  # the run itself was stored
+    assert any("run_segment" in f for f in written), written  # the run itself was stored
     second = _python(RUN, **env)
     assert _entries(cache) == written  # every program was found: nothing new compiled
     assert second == first

@@ -404,3 +404,85 @@ def test_cli_in_process_error_and_version(tmp_path, capsys):
         main(["--version"])
     assert e.value.code == 0
     assert towjax.__version__ in capsys.readouterr().out
+
+
+def test_progress_bar_is_live_on_a_terminal_and_a_few_lines_in_a_log():
+    import io
+
+    from towjax.progress import ProgressBar
+
+    log = io.StringIO()
+    bar = ProgressBar(1000, stream=log)
+    for k in range(1, 1001):
+        bar.update(k, f"t = {k}")
+    lines = log.getvalue().splitlines()
+    assert "\r" not in log.getvalue() and len(lines) == 11  # the start, then each tenth
+    assert lines[-1].startswith("[" + "#" * 30 + "] 100.0% t = 1000")
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Terminal()
+    bar = ProgressBar(1000, stream=tty)
+    for k in range(1, 1001):
+        bar.update(k)
+    frames = tty.getvalue().split("\r")[1:]
+    assert len(frames) == 101 and tty.getvalue().endswith("100.0% \n")  # 0 %, each percent
+
+
+def test_config_reference_describes_every_key_the_reader_accepts():
+    """docs/config-reference.md: generated from the reader's own key tables, each key
+    described, nothing else, and the committed page up to date."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from towjax import config
+    from towjax.config_reference import KEYS, TABLES
+
+    accepted = {(heading, key) for heading, _, keys in TABLES for key in keys}
+    assert set(KEYS) == accepted, (set(KEYS) ^ accepted)
+    headings = {h.strip("[]").split(".")[0] for h, _, _ in TABLES}
+    assert headings == set(config.SECTIONS)
+    assert all(unit and meaning for unit, meaning in KEYS.values())
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, str(root / "docs" / "gen_config_reference.py"),
+                        "--check"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+
+
+def test_the_import_graph_has_no_circles():
+    """towjax's and tuning's modules import one another without circles, function-local
+    imports included (docs/architecture.md); the packages' __init__ re-exports aside."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    modules = {}
+    for package in ("towjax", "tuning"):
+        for path in (root / package).rglob("*.py"):
+            name = ".".join(path.relative_to(root).with_suffix("").parts)
+            modules[name.removesuffix(".__init__")] = path
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                deps |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+            elif isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names}
+        graph[name] = {d for d in deps if d in modules and d not in (name, "towjax", "tuning")}
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(m, path):
+        state[m] = 1
+        for d in sorted(graph[m]):
+            assert state.get(d) != 1, " -> ".join([*path, m, d])
+            if d not in state:
+                visit(d, [*path, m])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])

@@ -274,3 +274,48 @@ def test_cli_writes_files(files, batch, capsys):
     assert main(["montecarlo", str(files / "tiny.toml"), "--n", "0", "--out", str(out)]) == 2
     assert main(["montecarlo", str(files / "tiny.toml"), "--out", str(out), "--param",
                  "system.terminal.mass=1"]) == 2
+
+
+#: Each of two processes: towjax imported first (the import starts no JAX backend), CPU
+#: collectives by gloo, then jax.distributed.initialize on 127.0.0.1 (docs/monte-carlo.md).
+MULTIHOST = textwrap.dedent("""
+    import sys
+    import jax
+    import towjax
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(sys.argv[4], num_processes=2, process_id=int(sys.argv[5]))
+""") + SUBPROCESS
+
+
+@pytest.mark.slow  # two more processes, each compiling the batch
+def test_two_processes_on_one_host_give_the_one_process_result(files, setup, batch):
+    import socket
+
+    np.savez(files / "samples.npz", **setup[1])
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{s.getsockname()[1]}"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["TOWJAX_CPU_DEVICES"] = "1"  # one device per process: two in all
+    procs = [subprocess.Popen([sys.executable, "-c", MULTIHOST, str(files / "tiny.toml"),
+                               str(files / "samples.npz"), str(files / f"host{i}.npz"),
+                               address, str(i)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    try:
+        outs = [p.communicate(timeout=900) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        info = json.loads(out.strip().splitlines()[-1])
+        assert info["devices"] == info["n_devices"] == 2
+    ok = ~batch.failed
+    for i in range(2):  # every process returns the whole result
+        got = np.load(files / f"host{i}.npz")
+        assert np.array_equal(got["failed"], batch.failed)
+        assert np.array_equal(got["status"], batch.status)
+        _close(got["depth"][ok], batch.series["depth"][ok], "depth")
+        for name, v in batch.metrics.items():
+            _close(_si(name, got["m_" + name]), _si(name, v), name)

@@ -48,3 +48,21 @@ def test_bad_count_is_a_clear_error(value):
     p = subprocess.run([sys.executable, "-c", "import towjax"], env=env, capture_output=True,
                        text=True, timeout=120)
     assert p.returncode != 0 and "TOWJAX_CPU_DEVICES must be an integer >= 1" in p.stderr
+
+
+def test_import_starts_no_backend_so_distributed_can_follow():
+    """``jax.distributed.initialize`` must come before JAX's backend starts: after
+    ``import towjax, tuning`` it still can (here one process, its own coordinator)."""
+    code = ("import socket, jax, towjax, tuning\n"
+            "s = socket.socket(); s.bind(('127.0.0.1', 0)); port = s.getsockname()[1]\n"
+            "s.close()\n"
+            "jax.config.update('jax_cpu_collectives_implementation', 'gloo')\n"
+            "jax.distributed.initialize(f'127.0.0.1:{port}', num_processes=1, process_id=0)\n"
+            "print(jax.process_count(), len(jax.devices()))\n"
+            "jax.distributed.shutdown()\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS",)}
+    env["TOWJAX_CPU_DEVICES"] = "1"
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split() == ["1", "1"]

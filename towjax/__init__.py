@@ -1,6 +1,6 @@
 """towjax: a differentiable simulator of an underwater towed system in JAX.
 
-The physics follows ``MODEL.md`` (the model specification): an Ablow & Schechter
+The physics follows ``docs/model.md`` (the model as implemented): an Ablow & Schechter
 cable discretised with Burgess's box scheme (or the generalized-alpha method),
 coupled through a pluggable *terminal* (a point body, an anchor, later the 6-DOF
 vehicle) and driven by the ship's tow-point velocity. Everything is float64.
@@ -33,6 +33,7 @@ from towjax.errors import (  # noqa: E402
     ConfigError,
     ConvergenceError,
     OutOfWaterError,
+    RunInterrupted,
     SlackCableError,
     TowjaxError,
 )
@@ -76,6 +77,7 @@ __all__ = [
     "PointBody",
     "Results",
     "RunConfig",
+    "RunInterrupted",
     "ShipMotion",
     "SlackCableError",
     "SteadyState",

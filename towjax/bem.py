@@ -2,7 +2,7 @@
 
 The paper computed the vehicle's added-mass matrix with a 3-D panel method; towjax's
 default is strip theory (:meth:`towjax.vehicle.Vehicle.strip_theory_added_mass`,
-MODEL.md section 5). This module computes the 6x6 matrix with the Capytaine BEM
+docs/model.md: the towed vehicle). This module computes the 6x6 matrix with the Capytaine BEM
 library (``pip install towjax[bem]``) in an **unbounded fluid** (no free surface, no
 sea bottom: ``free_surface=inf``, ``water_depth=inf``, where the radiation problem
 reduces to the Rankine 1/r Green function and the added mass is frequency-independent,

@@ -1,4 +1,5 @@
-"""The towed cable: properties and the continuous residual F(Y, Y_s, Y_t) (MODEL.md section 2).
+"""The towed cable: properties and the continuous residual F(Y, Y_s, Y_t)
+(docs/model.md: cable residual).
 
 Node unknowns Y = (T, u, v, w, vt, vp): tension (N), velocity components along the
 local t, n, b axes (m/s), and the two frame angles (rad). The residual is written
@@ -39,7 +40,7 @@ class Cable:
         Cdn: normal drag coefficient (on d).
         Cdt: tangential drag coefficient (on the wetted perimeter pi d).
         Ca_normal: normal added-mass coefficient (on rho pi d^2 / 4).
-        Ca_tangential: tangential added-mass coefficient (MODEL.md: 0).
+        Ca_tangential: tangential added-mass coefficient (0 in the model, docs/model.md).
         grid_ratio: ratio ds_{j+1} / ds_j of successive segment lengths, from the
             body end (node 0) toward the ship; 1 is a uniform grid, < 1 refines
             near the ship, > 1 refines near the body.
@@ -166,7 +167,7 @@ def residual_from_terms(terms: NodeTerms, y_s: Array, y_t: Array, cable: Cable,
 
 def cable_residual(y: Array, y_s: Array, y_t: Array, current: Array, cable: Cable,
                    water: Water) -> Array:
-    """The six equations F(Y, Y_s, Y_t) of MODEL.md section 2 at one point.
+    """The six equations F(Y, Y_s, Y_t) at one point (docs/model.md: cable residual).
 
     Args:
         y: (6,) Y = (T, u, v, w, vt, vp).

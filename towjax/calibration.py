@@ -1,4 +1,4 @@
-"""Calibration of the paper preset's unknown quantities (issue #3, MODEL.md section 9).
+"""Calibration of the paper preset's unknown quantities (docs/model.md: the paper preset).
 
 The paper gives the steady state (3.14 m/s, delta_m = 7 deg, delta_t = 0.4 deg:
 depth 253.6 m, zero pitch) but not the vehicle's displaced volume or centre of

@@ -3,7 +3,8 @@
 ::
 
     towjax steady CONFIG.toml [--json] [--shape-csv FILE] [--png FILE]
-    towjax run CONFIG.toml --out DIR [--t-end S] [--no-progress] [--gen-alpha RHO]
+    towjax run CONFIG.toml [--out DIR] [--t-end S] [--no-progress] [--gen-alpha RHO]
+               [--netcdf] [--force]
     towjax vehicle CONFIG.toml [--json]
     towjax trim CONFIG.toml --depth D [--pitch-deg P] [--guess-deg MAIN TAIL] [--json]
     towjax controller-surface [--table printed|monotone] [--mode exact|smooth]
@@ -53,9 +54,10 @@ import numpy as np
 
 import towjax
 from towjax.config import MAX_SEGMENTS, RunConfig, load_config, make_scheme
-from towjax.errors import ConfigError, TowjaxError
+from towjax.errors import ConfigError, RunInterrupted, TowjaxError
+from towjax.files import jsonable, write_csv, write_json
 from towjax.postprocess import DOF_NAMES, steady_shape, steady_summary, vehicle_properties
-from towjax.results import CSV_FORMAT, OK, STATUS_TEXT
+from towjax.results import OK, STATUS_TEXT
 from towjax.schedules import as_schedule
 from towjax.vehicle import Vehicle
 
@@ -68,21 +70,6 @@ def _info(message: str) -> None:
     """A progress/information line on stderr (stdout is for results)."""
     sys.stderr.write(f"{PROG}: {message}\n")
     sys.stderr.flush()
-
-
-def _jsonable(value: Any) -> Any:
-    """Make ``value`` strict-JSON: NumPy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _table(rows: Sequence[tuple[str, str, str]], title: str | None = None) -> str:
@@ -126,13 +113,6 @@ def _steady_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     ]
 
 
-def _write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
-    names = list(columns)
-    data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=CSV_FORMAT)
-
-
 def _steady(cfg: RunConfig):
     """The steady state of ``cfg`` and its summary; logs the wall time to stderr."""
     n = cfg.system.cable.n_segments
@@ -150,7 +130,7 @@ def cmd_steady(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     steady, summary, _ = _steady(cfg)
     if args.shape_csv:
-        _write_csv(Path(args.shape_csv), steady_shape(steady, cfg.system))
+        write_csv(Path(args.shape_csv), steady_shape(steady, cfg.system))
         _info(f"wrote {args.shape_csv}")
     if args.png:
         from towjax.plotting import plot_steady_shape, save_figure
@@ -158,14 +138,20 @@ def cmd_steady(args: argparse.Namespace) -> int:
         save_figure(plot_steady_shape(steady, cfg.system), args.png, close=True)
         _info(f"wrote {args.png}")
     if args.json:
-        print(json.dumps(_jsonable(summary)))
+        print(json.dumps(jsonable(summary)))
     else:
         print(_table(_steady_rows(summary), title=f"Steady tow: {args.config}"))
     return 0
 
 
+#: The files ``towjax run`` writes into its output directory.
+RUN_FILES = ("timeseries.csv", "summary.json", "results.npz", "results.nc",
+             "time_histories.png", "cable_snapshots.png")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``towjax run``: steady state, simulation, output files."""
+    _check_netcdf(args)
     cfg = load_config(args.config)
     if args.t_end is not None:
         cfg = dataclasses.replace(cfg, t_end=args.t_end)
@@ -175,22 +161,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else cfg.output.directory
     if out is None:
         raise ConfigError("--out", None, "give --out DIR (or output.directory in the config)")
-    out = _output_dir(out)
+    if args.out is None:
+        out = _output_dir(out, "output.directory")
+        # A directory named in a config file may be anywhere: results there are only
+        # replaced when asked (an explicit --out is the request itself).
+        old = [name for name in RUN_FILES if (out / name).exists()]
+        if old and not args.force:
+            raise ConfigError("output.directory", str(out), f"holds the results of an "
+                              f"earlier run ({', '.join(old)}): give --force to replace "
+                              "them, or --out DIR")
+    else:
+        out = _output_dir(out)
 
     steady, steady_summary, steady_s = _steady(cfg)
     n_steps = int(round(cfg.t_end / cfg.dt))
     _info(f"simulating {cfg.t_end:g} s in {n_steps} steps of {cfg.dt:g} s "
           f"({cfg.scheme.name} scheme); compiling ...")
-    res = towjax.simulate(cfg.system, steady, dt=cfg.dt, t_end=cfg.t_end,
-                          output_interval=cfg.output_interval, scheme=cfg.scheme,
-                          options=cfg.newton, inputs=cfg.inputs, raise_on_failure=False,
-                          progress=not args.no_progress, loop=cfg.loop)
+    interrupt = None
+    try:
+        res = towjax.simulate(cfg.system, steady, dt=cfg.dt, t_end=cfg.t_end,
+                              output_interval=cfg.output_interval, scheme=cfg.scheme,
+                              options=cfg.newton, inputs=cfg.inputs, raise_on_failure=False,
+                              progress=not args.no_progress, loop=cfg.loop)
+    except RunInterrupted as exc:  # Ctrl-C: keep what was computed
+        if exc.results is None:
+            raise
+        interrupt, res = exc, exc.results
     _info(f"compile {res.compile_s:.1f} s, run {res.run_s:.1f} s "
-          f"({1e6 * res.run_s / max(n_steps, 1):.0f} us per step)")
+          f"({1e6 * res.run_s / max(len(res.step_t), 1):.0f} us per step)")
     if res.status != OK:  # the files hold what was computed, up to the failure
         res = res.until_failure()
-        _info(f"step failed at t = {res.failure['time']:g} s ({STATUS_TEXT[res.status]}): "
-              f"writing the {len(res.t)} outputs up to t = {res.t[-1]:g} s")
+        what = ("interrupted" if interrupt is not None else
+                f"step failed at t = {res.failure['time']:g} s ({STATUS_TEXT[res.status]})")
+        _info(f"{what}: writing the {len(res.t)} outputs up to t = {res.t[-1]:g} s")
 
     columns = res.timeseries()
     metrics: dict[str, Any] = {}
@@ -210,8 +213,12 @@ def cmd_run(args: argparse.Namespace) -> int:
             metrics = {"metrics_from_s": from_s,
                        **paper.paper_metrics(res, cmd, limit_deg=paper.loop_limit_deg(cfg.loop),
                                              from_s=from_s)}
-    _write_csv(out / "timeseries.csv", columns)
+    write_csv(out / "timeseries.csv", columns)
     res.save(out / "results.npz")
+    if args.netcdf:
+        _write_netcdf(res, out, args.config, {"command": "towjax run",
+                                              "requested_t_end_s": float(cfg.t_end),
+                                              "steady": steady_summary, **metrics})
     summary = {
         **res.summary(),
         "requested_t_end_s": float(cfg.t_end),
@@ -225,14 +232,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         "towjax_version": towjax.__version__,
         **metrics,
     }
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+    write_json(out / "summary.json", summary)
     if cfg.output.plots:
         from towjax.plotting import plot_cable_snapshots, plot_time_histories, save_figure
 
         save_figure(plot_time_histories(res), out / "time_histories.png", close=True)
         save_figure(plot_cable_snapshots(res, times=cfg.output.snapshot_times),
                     out / "cable_snapshots.png", close=True)
-    _info(f"wrote {out}/")
+    _info(f"wrote {out.resolve()}/ ({', '.join(n for n in RUN_FILES if (out / n).exists())})")
 
     s = res.summary()
     rows = [
@@ -254,9 +261,13 @@ def cmd_run(args: argparse.Namespace) -> int:
            ("depth max error", f"{metrics['depth_max_error_m']:.4f}", "m")]
           if metrics else []),
         ("compile / run", f"{res.compile_s:.1f} / {res.run_s:.1f}", "s"),
-        ("status", "ok" if res.status == OK else f"FAILED ({res.status})", ""),
+        ("status", "ok" if res.status == OK else
+         f"{'INTERRUPTED' if interrupt is not None else 'FAILED'} ({res.status})",
+         STATUS_TEXT[res.status] if res.status != OK else ""),
     ]
     print(_table(rows, title=f"Run: {args.config} -> {out}/"))
+    if interrupt is not None:
+        raise interrupt
     res.raise_for_status()
     return 0
 
@@ -332,7 +343,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     props = vehicle_properties(_vehicle_of(cfg, "vehicle"), cfg.system.water)
     if args.json:
-        print(json.dumps(_jsonable(props)))
+        print(json.dumps(jsonable(props)))
     else:
         print(_vehicle_text(props, title=f"Vehicle: {args.config}"))
     return 0
@@ -351,6 +362,22 @@ def _output_dir(path: str | Path, option: str = "--out") -> Path:
     if not os.access(out, os.W_OK | os.X_OK):
         raise ConfigError(option, str(path), "is not writable")
     return out
+
+
+def _check_netcdf(args: argparse.Namespace) -> None:
+    """``--netcdf`` needs the optional extra: refused before any computation without it."""
+    from towjax import netcdf
+
+    if args.netcdf and not netcdf.available():
+        raise ConfigError("--netcdf", True, f"needs xarray: {netcdf.INSTALL_HINT}")
+
+
+def _write_netcdf(res, out: Path, config: str | None, attrs: dict) -> None:
+    """``out/results.nc`` with the configuration's text as an attribute."""
+    from towjax import netcdf
+
+    text = None if config is None else Path(config).read_bytes().decode("utf-8-sig")
+    netcdf.write(res, out / "results.nc", config=text, attrs=attrs)
 
 
 def _finite(name: str, value: float, positive: bool = False) -> float:
@@ -399,7 +426,7 @@ def cmd_trim(args: argparse.Namespace) -> int:
         "n_segments": int(n), "wall_s": wall,
     }
     if args.json:
-        print(json.dumps(_jsonable(result)))
+        print(json.dumps(jsonable(result)))
     else:
         rows = [("target depth", f"{depth:.2f}", "m"),
                 ("target pitch", f"{pitch_deg:.3f}", "deg"),
@@ -414,18 +441,21 @@ def cmd_trim(args: argparse.Namespace) -> int:
 
 
 def cmd_controller_surface(args: argparse.Namespace) -> int:
-    from towjax.controller import plot_surface, surface, surface_csv
+    from towjax.controller import surface
+    from towjax.files import control_surface_csv
+    from towjax.plotting import plot_control_surface
 
     if args.mode == "smooth" and not args.smoothing > 0:
         raise ConfigError("--smoothing", args.smoothing, "a temperature > 0, grades")
     z = surface(args.table, args.mode, args.smoothing)
     path = Path(args.csv)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(surface_csv(z))
+    path.write_text(control_surface_csv(z))
     if args.png:
         from towjax.plotting import save_figure
 
-        fig = plot_surface(z, title=f"Fuzzy control surface ({args.table} table, {args.mode})")
+        fig = plot_control_surface(
+            z, title=f"Fuzzy control surface ({args.table} table, {args.mode})")
         save_figure(fig, args.png, close=True)
     _info(f"control surface z in [{z.min():.4f}, {z.max():.4f}] grades -> {path}")
     return 0
@@ -435,6 +465,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     """``towjax paper --out DIR [--config FILE]``: the paper's scenario, Figs. 5-8, metrics."""
     from towjax import paper
 
+    _check_netcdf(args)
     if args.config is not None:
         for flag, value in (("--segments", args.segments), ("--mode", args.mode),
                             ("--table", args.table), ("--controller", args.controller)):
@@ -481,6 +512,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
         res, cmd = paper.run_paper(n_segments=segments, t_end=t_end, mode=mode, table=table,
                              controller=controller, progress=not args.no_progress)
         summary = paper.write_outputs(res, cmd, out)
+    if args.netcdf:
+        _write_netcdf(res, out, args.config, {"command": "towjax paper", **summary})
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v), "") for k, v in summary.items()]
     print(_table(rows, title=f"Paper scenario metrics (t >= {from_s:g} s) -> {args.out}"))
     return 0
@@ -557,14 +590,14 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
           f"{info['n_devices']} device(s), chunk {info['chunk']}; "
           f"{info['scenario_steps_per_s']:.0f} scenario-steps/s)")
     summary = mc.summarize(res)
-    _write_csv(out / "metrics.csv", mc.to_columns(res))
+    write_csv(out / "metrics.csv", mc.to_columns(res))
     report = {"config": str(args.config), "n": args.n, "seed": args.seed,
               "distribution": what, "varied_parameters": sorted(res.parameters),
               "settings": {**cfg.settings(), "n_segments": cfg.system.cable.n_segments,
                            "metrics_from_s": t_from, "seabed_depth_m": seabed,
                            "steady_passes": passes},
               **summary, "run": info}
-    (out / "summary.json").write_text(json.dumps(_jsonable(report), indent=2))
+    write_json(out / "summary.json", report)
     written = ["metrics.csv", "summary.json"]
     if cfg.output.plots:
         from towjax.plotting import plot_fan_chart, plot_metric_histograms, save_figure
@@ -632,6 +665,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--gen-alpha", type=float, metavar="RHO",
                    help="use the generalized-alpha scheme with rho_inf = RHO in [0, 1]")
+    p.add_argument("--netcdf", action="store_true",
+                   help="also write results.nc (NetCDF; needs towjax[netcdf])")
+    p.add_argument("--force", action="store_true",
+                   help="replace the results of an earlier run in output.directory of the "
+                   "config (results in an explicit --out DIR are always replaced)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("vehicle", help="derived properties of the configured vehicle",
@@ -687,6 +725,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("fuzzy", "pid"),
                    help="the paper's fuzzy controller (default) or the PID baseline")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--netcdf", action="store_true",
+                   help="also write results.nc (NetCDF; needs towjax[netcdf])")
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("montecarlo", help="many closed-loop runs with random currents",
@@ -747,8 +787,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (TowjaxError, OSError) as exc:
         _error(exc)
         return 1
-    except KeyboardInterrupt:
-        sys.stderr.write(f"\n{PROG}: interrupted\n")
+    except KeyboardInterrupt as exc:
+        sys.stderr.write(f"\n{PROG}: interrupted" + (f" ({exc})" if str(exc) else "") + "\n")
         return 130
 
 

@@ -130,7 +130,7 @@ axes x forward, y starboard, z down, origin at the hull centre):
 - ``[controls]`` gives the deflections (deg; the TOML values are converted to rad)
   of the two movable fins in their order among the fins: the first is the main
   wing (``delta_main_deg``), the second the tail (``delta_tail_deg``). Positive
-  deflections push the fin toward -z (MODEL.md section 5). Constant values or a
+  deflections push the fin toward -z (docs/model.md: the towed vehicle). Constant values or a
   ``schedule`` of knots, held before the first and after the last knot and
   interpolated as ``ship.interpolation`` says; not both. A key not given takes
   the preset's value (paper: 7.0 and 0.4 deg) or 0. Without ``[controls]`` a
@@ -448,28 +448,28 @@ def _number(field: str, v: Any, *, minimum: float | None = None, strict: bool = 
 # ----------------------------------------------------------------------------------------
 # Sections
 
-_CABLE_KEYS = ("length", "diameter", "mass_per_length", "EA", "Cdn", "Cdt", "Ca_normal",
+CABLE_KEYS = ("length", "diameter", "mass_per_length", "EA", "Cdn", "Cdt", "Ca_normal",
                "Ca_tangential", "n_segments", "grid_ratio")
-_WATER_KEYS = ("density", "gravity")
-_POINT_KEYS = ("type", "mass", "volume", "added_mass_coeff", "drag_coeff", "ref_area",
+WATER_KEYS = ("density", "gravity")
+POINT_KEYS = ("type", "mass", "volume", "added_mass_coeff", "drag_coeff", "ref_area",
                "sphere_diameter")
-_ANCHOR_KEYS = ("type", "tension", "elevation_deg", "azimuth_deg")
-_VEHICLE_KEYS = ("type", "preset", "mass", "volume", "cg", "cb", "inertia", "tow_point",
+ANCHOR_KEYS = ("type", "tension", "elevation_deg", "azimuth_deg")
+VEHICLE_KEYS = ("type", "preset", "mass", "volume", "cg", "cb", "inertia", "tow_point",
                  "hull_length", "hull_diameter", "hull_axial_cd", "hull_crossflow_cd",
                  "added_mass", "added_mass_file", "fin")
-_FIN_KEYS = ("name", "chord", "span", "position", "orientation", "movable", "thickness_ratio",
+FIN_KEYS = ("name", "chord", "span", "position", "orientation", "movable", "thickness_ratio",
              "lift_effectiveness", "cd0", "oswald", "stall_angle_deg")
-_CONTROLS_KEYS = ("delta_main_deg", "delta_tail_deg", "schedule")
+CONTROLS_KEYS = ("delta_main_deg", "delta_tail_deg", "schedule")
 #: Vehicle presets of ``body.preset``.
 VEHICLE_PRESETS = ("paper", "none")
 #: Ship manoeuvres of ``ship.manoeuvre``.
 MANOEUVRES = ("straight", "turn", "zigzag", "waypoints")
-_HEAVE_SINE_KEYS = ("heave_amplitude", "heave_period_s", "heave_phase_deg")
-_HEAVE_SPECTRUM_KEYS = ("heave_spectrum", "heave_hs", "heave_tp_s", "heave_gamma",
+HEAVE_SINE_KEYS = ("heave_amplitude", "heave_period_s", "heave_phase_deg")
+HEAVE_SPECTRUM_KEYS = ("heave_spectrum", "heave_hs", "heave_tp_s", "heave_gamma",
                         "heave_components", "heave_seed")
-_HEAVE_KEYS = (*_HEAVE_SINE_KEYS, *_HEAVE_SPECTRUM_KEYS, "heave_start_s", "heave_ramp_s")
+HEAVE_KEYS = (*HEAVE_SINE_KEYS, *HEAVE_SPECTRUM_KEYS, "heave_start_s", "heave_ramp_s")
 #: [ship] keys and the manoeuvres they apply to (None: all).
-_SHIP_KEY_USE: dict[str, tuple[str, ...] | None] = {
+SHIP_KEY_USE: dict[str, tuple[str, ...] | None] = {
     "manoeuvre": None, "speed": None, "interpolation": None,
     "speed_schedule": ("straight", "turn", "zigzag"),
     "heading_deg": ("straight", "turn", "zigzag"),
@@ -481,14 +481,14 @@ _SHIP_KEY_USE: dict[str, tuple[str, ...] | None] = {
     "waypoints": ("waypoints",), "heading_time_constant_s": ("waypoints",),
     "acceptance_radius_m": ("waypoints",), "path_dt_s": ("waypoints",),
     "path_t_end_s": ("waypoints",),
-    **{k: None for k in _HEAVE_KEYS},
+    **{k: None for k in HEAVE_KEYS},
 }
-_SHIP_KEYS = tuple(_SHIP_KEY_USE)
+SHIP_KEYS = tuple(SHIP_KEY_USE)
 #: Current models of ``current.type``.
 CURRENT_TYPES = ("uniform", "shear", "power_law", "table", "gauss_markov", "sinusoidal")
 #: Depth models allowed as ``current.profile`` (and as ``current.base`` with the others).
 PROFILE_TYPES = ("shear", "power_law", "table")
-_CURRENT_TYPE_KEYS: dict[str, tuple[str, ...]] = {
+CURRENT_TYPE_KEYS: dict[str, tuple[str, ...]] = {
     "uniform": ("type", "velocity"),
     "shear": ("type", "surface_velocity", "shear", "depth_limit"),
     "power_law": ("type", "surface_velocity", "seabed_depth", "exponent"),
@@ -498,16 +498,16 @@ _CURRENT_TYPE_KEYS: dict[str, tuple[str, ...]] = {
                      "speed_limits", "dt_s", "t_end_s", "stationary_start", "profile"),
     "sinusoidal": ("type", "amplitudes", "periods_s", "phases_deg", "base", "profile"),
 }
-_CURRENT_KEYS = _CURRENT_TYPE_KEYS["uniform"]
-_SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newton_tol",
+CURRENT_KEYS = CURRENT_TYPE_KEYS["uniform"]
+SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newton_tol",
                     "max_newton_iterations")
-_OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
-_CONTROLLER_COMMON = ("type", "start_s", "delta_limit_deg", "rate_limit_deg_s")
-_FUZZY_KEYS = (*_CONTROLLER_COMMON, "mode", "table", "output_form", "depth_gains",
+OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
+CONTROLLER_COMMON = ("type", "start_s", "delta_limit_deg", "rate_limit_deg_s")
+FUZZY_KEYS = (*CONTROLLER_COMMON, "mode", "table", "output_form", "depth_gains",
                "pitch_gains", "smoothing")
-_PID_KEYS = (*_CONTROLLER_COMMON, "depth", "pitch")
-_SINE_KEYS = ("type", "h0", "amplitude_m", "period_s", "start_s", "pitch_deg")
-_SCHEDULE_KEYS = ("type", "points", "interpolation")
+PID_KEYS = (*CONTROLLER_COMMON, "depth", "pitch")
+SINE_KEYS = ("type", "h0", "amplitude_m", "period_s", "start_s", "pitch_deg")
+SCHEDULE_KEYS = ("type", "points", "interpolation")
 SECTIONS = ("cable", "water", "body", "ship", "current", "controls", "controller", "command",
             "simulation", "output")
 
@@ -528,7 +528,7 @@ def _cable(sec: _Section, vehicle: bool = False) -> Cable:
 
 def _water(sec: _Section) -> Water:
     return Water(**{k: sec.number(k, _default(Water, k), minimum=0.0, strict=True)
-                    for k in _WATER_KEYS})
+                    for k in WATER_KEYS})
 
 
 def _body_type(table: Any) -> str:
@@ -542,14 +542,14 @@ def _body_type(table: Any) -> str:
 def _body(table: Any, base_dir: Path | None = None) -> Any:
     kind = _body_type(table)
     if kind == "vehicle":
-        return _vehicle(_Section("body", table, _VEHICLE_KEYS), base_dir)
+        return _vehicle(_Section("body", table, VEHICLE_KEYS), base_dir)
     if kind == "anchor":
-        sec = _Section("body", table, _ANCHOR_KEYS)
+        sec = _Section("body", table, ANCHOR_KEYS)
         return Anchor(
             tension=sec.number("tension", _default(Anchor, "tension"), minimum=0.0, strict=True),
             elevation=math.radians(sec.number("elevation_deg", 0.0)),
             azimuth=math.radians(sec.number("azimuth_deg", 0.0)))
-    sec = _Section("body", table, _POINT_KEYS)
+    sec = _Section("body", table, POINT_KEYS)
     kw: dict[str, Any] = {"mass": sec.number("mass", _default(PointBody, "mass"), minimum=0.0,
                                              strict=True)}
     for key in ("volume", "added_mass_coeff", "drag_coeff", "ref_area"):
@@ -598,7 +598,7 @@ def _fins(sec: _Section) -> tuple[Fin, ...] | None:
     if not isinstance(rows, list) or not all(isinstance(r, Mapping) for r in rows):
         raise ConfigError("body.fin", rows, "expected [[body.fin]] tables (an array of "
                           f"tables), got a {_type_name(rows)}")
-    fins = tuple(_fin(_Section(f"body.fin[{i}]", row, _FIN_KEYS), i)
+    fins = tuple(_fin(_Section(f"body.fin[{i}]", row, FIN_KEYS), i)
                  for i, row in enumerate(rows))
     seen: dict[str, int] = {}
     for i, f in enumerate(fins):
@@ -750,7 +750,7 @@ def _manoeuvre(sec: _Section) -> str:
     default = "turn" if turn else "straight"
     kind = sec.string("manoeuvre", default, choices=MANOEUVRES)
     for key in sec.table:
-        use = _SHIP_KEY_USE[key]
+        use = SHIP_KEY_USE[key]
         if use is not None and kind not in use:
             hint = ("; a turn is given by ship.turn_rate_deg_s or ship.turn_radius_m"
                     if kind == "straight" and key.startswith("turn_") else "")
@@ -786,12 +786,12 @@ def _numbers(sec: _Section, key: str, default: Any = None, minimum: float | None
 
 def _heave(sec: _Section) -> Heave | None:
     """The tow point's heave (the ``heave_*`` keys), None without them."""
-    if not any(sec.has(k) for k in _HEAVE_KEYS):
+    if not any(sec.has(k) for k in HEAVE_KEYS):
         return None
     start = sec.number("heave_start_s", 0.0)
     ramp = sec.number("heave_ramp_s", 0.0, minimum=0.0)
-    sine = [k for k in _HEAVE_SINE_KEYS if sec.has(k)]
-    spectrum = [k for k in _HEAVE_SPECTRUM_KEYS if sec.has(k)]
+    sine = [k for k in HEAVE_SINE_KEYS if sec.has(k)]
+    spectrum = [k for k in HEAVE_SPECTRUM_KEYS if sec.has(k)]
     if sine and spectrum:
         raise ConfigError(sec.field(spectrum[0]), sec.table[spectrum[0]],
                           "give the heave as sinusoids (heave_amplitude, heave_period_s, "
@@ -866,7 +866,7 @@ def _waypoints(sec: _Section, t_end: float) -> WaypointPath:
 
 def _ship_interpolation(table: Any) -> str:
     """``ship.interpolation`` (also the interpolation of ``[controls]`` schedules)."""
-    return _Section("ship", table, _SHIP_KEYS).string(
+    return _Section("ship", table, SHIP_KEYS).string(
         "interpolation", _default(ShipMotion, "shape"), choices=("linear", "cosine"))
 
 
@@ -974,14 +974,14 @@ def _command(table: Any) -> Any:
 
     kind = _kind("command", table, ("sine", "schedule"))
     if kind == "sine":
-        sec = _Section("command", table, _SINE_KEYS)
+        sec = _Section("command", table, SINE_KEYS)
         d = SineDepthCommand()
         return SineDepthCommand(
             h0=sec.number("h0", d.h0), amplitude=sec.number("amplitude_m", d.amplitude),
             period=sec.number("period_s", d.period, minimum=0.0, strict=True),
             start=sec.number("start_s", d.start),
             pitch=math.radians(sec.number("pitch_deg", math.degrees(d.pitch))))
-    sec = _Section("command", table, _SCHEDULE_KEYS)
+    sec = _Section("command", table, SCHEDULE_KEYS)
     shape = sec.string("interpolation", "linear", choices=("linear", "cosine"))
     f = sec.field("points")
     if not sec.has("points"):
@@ -1029,7 +1029,7 @@ def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
         raise ConfigError("controller.type", kind,
                           "the controller sets two movable fins (main wing and tail), but "
                           f"the vehicle has {len(terminal.control_names)}")
-    sec = _Section("controller", table, _FUZZY_KEYS if kind == "fuzzy" else _PID_KEYS)
+    sec = _Section("controller", table, FUZZY_KEYS if kind == "fuzzy" else PID_KEYS)
     start = sec.number("start_s", 300.0)
     limit = math.radians(sec.number("delta_limit_deg", 25.0, minimum=0.0, strict=True,
                                     maximum=90.0))
@@ -1091,7 +1091,7 @@ def _current(table: Any, t_end: float = 100.0, name: str = "current",
     ``name`` the section's dotted name (``current.profile`` for a nested profile).
     """
     kind = _kind(name, table, allowed)
-    sec = _Section(name, table, _CURRENT_TYPE_KEYS[kind])
+    sec = _Section(name, table, CURRENT_TYPE_KEYS[kind])
     if kind == "uniform":
         return UniformCurrent(jnp.asarray(sec.vector("velocity", [0.0, 0.0, 0.0], length=3),
                                           dtype=float))
@@ -1216,21 +1216,21 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     base_dir = None if source is None else Path(source).parent
     body_table = data.get("body", {})
     is_vehicle = _body_type(body_table) == "vehicle"
-    cable = _cable(section("cable", _CABLE_KEYS), vehicle=is_vehicle)
-    water = _water(section("water", _WATER_KEYS))
+    cable = _cable(section("cable", CABLE_KEYS), vehicle=is_vehicle)
+    water = _water(section("water", WATER_KEYS))
     body = _body(body_table, base_dir)
     t_end_hint = _run_t_end(data)
-    ship = _ship(section("ship", _SHIP_KEYS), t_end_hint)
+    ship = _ship(section("ship", SHIP_KEYS), t_end_hint)
     current = _current(data.get("current", {}), t_end_hint)
     system = validate_system(TowSystem(cable=cable, terminal=body, ship=ship, water=water,
                                        current=current))
-    preset = (_Section("body", body_table, _VEHICLE_KEYS).string("preset", "paper")
+    preset = (_Section("body", body_table, VEHICLE_KEYS).string("preset", "paper")
               if is_vehicle else None)
-    inputs = _controls(section("controls", _CONTROLS_KEYS), body, preset,
+    inputs = _controls(section("controls", CONTROLS_KEYS), body, preset,
                        _ship_interpolation(data.get("ship", {})))
     loop = _loop(data, body)
 
-    sim = section("simulation", _SIMULATION_KEYS)
+    sim = section("simulation", SIMULATION_KEYS)
     dt = sim.number("dt", _default(RunConfig, "dt"), minimum=0.0, strict=True)
     t_end = sim.number("t_end", _default(RunConfig, "t_end"), minimum=0.0, strict=True)
     interval = sim.number("output_interval", _default(RunConfig, "output_interval"),
@@ -1240,7 +1240,7 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
         tol=sim.number("newton_tol", _default(NewtonOptions, "tol"), minimum=0.0, strict=True),
         max_iterations=sim.integer("max_newton_iterations",
                                    _default(NewtonOptions, "max_iterations"), minimum=1))
-    output = _output(section("output", _OUTPUT_KEYS))
+    output = _output(section("output", OUTPUT_KEYS))
     return RunConfig(system=system, dt=dt, t_end=t_end, output_interval=interval,
                      scheme=scheme, newton=newton, output=output,
                      source=None if source is None else str(source), inputs=inputs,

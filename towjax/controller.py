@@ -1,6 +1,6 @@
 """Depth and pitch controllers of the towed vehicle: the paper's fuzzy controller and a PID.
 
-Two loops (``MODEL.md`` section 8):
+Two loops (``docs/controller.md``):
 
 * depth loop: E_h = h_d - h (m, depth positive down) drives the main wing delta_m;
 * pitch loop: E_theta = theta_d - theta (rad, nose up positive) drives the tail delta_t.
@@ -32,7 +32,8 @@ two set indices s = i_E + i_dE, each index in -3..3):
 * ``"monotone"``: output index clip(-s, -3, 3).
 
 Sign: a positive depth error (vehicle too shallow) gives a negative z and, with positive
-K_U, a negative main-wing deflection (positive deflection lifts, ``MODEL.md`` section 5).
+K_U, a negative main-wing deflection (positive deflection lifts: ``docs/model.md``,
+the towed vehicle).
 A positive pitch error (nose below the command) gives a negative tail deflection, which
 pushes the tail down and pitches the nose up.
 
@@ -570,30 +571,3 @@ def step(params: FuzzyParams | PIDParams, state: ControllerState, t: Array, dt: 
                                 prev_deflection=delta, delta_trim=state.delta_trim,
                                 integral=integral, started=jnp.ones_like(state.started))
     return new_state, delta
-
-
-def surface_csv(z: np.ndarray) -> str:
-    """CSV text of a (19, 19) surface: header ``dE\\E,-9,...,9``, one row per dE (values
-    written so that they read back exactly)."""
-    lines = ["dE\\E," + ",".join(str(int(g)) for g in GRADES)]
-    for j, g in enumerate(GRADES):
-        lines.append(f"{int(g)}," + ",".join(repr(float(v)) for v in z[j]))  # round-trips
-    return "\n".join(lines) + "\n"
-
-
-def plot_surface(z: np.ndarray, title: str = "Fuzzy control surface", fig=None):
-    """Heat map with contours of a (19, 19) surface z (rows dE, columns E); the Figure."""
-    from towjax.plotting import _pyplot
-
-    plt = _pyplot()
-    if fig is None:
-        fig = plt.figure(figsize=(6.4, 5.2))
-    ax = fig.add_subplot(1, 1, 1)
-    ext = (GRADES[0] - 0.5, GRADES[-1] + 0.5, GRADES[0] - 0.5, GRADES[-1] + 0.5)
-    im = ax.imshow(z, origin="lower", extent=ext, cmap="RdBu_r", vmin=-9, vmax=9)
-    ax.contour(GRADES, GRADES, z, levels=np.arange(-8, 9, 2), colors="k", linewidths=0.5)
-    ax.set_xlabel("scaled error E = K_E e (grade)")
-    ax.set_ylabel("scaled error rate dE = K_D de/dt (grade)")
-    ax.set_title(title)
-    fig.colorbar(im, ax=ax, label="controller output z (grade)")
-    return fig

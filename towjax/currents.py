@@ -2,7 +2,8 @@
 
 Any PyTree with a method ``velocity(position, time) -> (3,) array`` can be used as a
 current; towjax evaluates it at the node positions of the previous time level
-(MODEL.md section 4), so depth-dependent currents keep the Jacobian banded.
+(docs/model.md: boundary conditions and terminals), so depth-dependent currents keep
+the Jacobian banded.
 
 Frames and units: inertial X (initial tow direction), Y (starboard), Z down, so the
 depth is z = position[2] (m, 0 at the surface); time in s; velocities in m/s. The
@@ -42,6 +43,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from jax import Array, lax
+
+from towjax.checks import validate_gauss_markov
 
 __all__ = [
     "GaussMarkovCurrent",
@@ -290,7 +293,7 @@ class GaussMarkovCurrent:
         Traceable and ``vmap``-able over ``key`` (and the statistics): the grid size
         M = round(t_end / dt) + 1 is fixed by the Python floats ``t_end`` and ``dt``.
         Concrete arguments are checked first
-        (:func:`~towjax.validation.validate_gauss_markov`, a ``ConfigError`` naming
+        (:func:`~towjax.checks.validate_gauss_markov`, a ``ConfigError`` naming
         ``current.<argument>``).
 
         Args:
@@ -307,8 +310,6 @@ class GaussMarkovCurrent:
             stationary_start: start both processes from their stationary
                 distribution (True) or at their means.
         """
-        from towjax.validation import validate_gauss_markov  # (it imports this module)
-
         validate_gauss_markov(t_end=t_end, dt=dt, mean_speed=mean_speed,
                               speed_sigma=speed_sigma, speed_tau=speed_tau,
                               mean_direction=mean_direction, direction_sigma=direction_sigma,

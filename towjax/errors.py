@@ -16,12 +16,21 @@ class ConfigError(TowjaxError, ValueError):
 class ConvergenceError(TowjaxError, RuntimeError):
     """A Newton solve did not converge (time in s, final scaled residual)."""
 
-    def __init__(self, time: float, residual: float, iterations: int, what: str = "time step"):
+    #: What to try, by what was solved.
+    HINTS = {
+        "time step": "try a smaller dt, more Newton iterations, or check that the cable "
+                     "stays taut",
+        "steady state": "check the configuration: a body that barely sinks, a current "
+                        "faster than the tow, or fins at a large angle",
+    }
+
+    def __init__(self, time: float, residual: float, iterations: int, what: str = "time step",
+                 hint: str | None = None):
         self.time, self.residual, self.iterations = time, residual, iterations
+        hint = self.HINTS.get(what, "") if hint is None else hint
         super().__init__(
             f"Newton solve of the {what} at t = {time:.4f} s did not converge: scaled residual "
-            f"{residual:.3e} after {iterations} iterations (try a smaller dt, more Newton "
-            f"iterations, or check that the cable stays taut)"
+            f"{residual:.3e} after {iterations} iterations" + (f" ({hint})" if hint else "")
         )
 
 
@@ -46,3 +55,15 @@ class OutOfWaterError(TowjaxError, RuntimeError):
         super().__init__(f"{what} is {limit} at t = {time:.4f} s (depth {depth:.4g} m): the "
                          "model holds a submerged cable and body (check buoyancy, mass and "
                          "current)")
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C (SIGINT) between two of its segments.
+
+    A ``KeyboardInterrupt``, so that it stops a script or a notebook cell as Ctrl-C does;
+    ``results`` holds what was computed up to ``time`` (s), when there is any.
+    """
+
+    def __init__(self, time: float, results: object = None):
+        self.time, self.results = time, results
+        super().__init__(f"run interrupted at t = {time:.4f} s")

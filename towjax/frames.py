@@ -1,4 +1,4 @@
-"""Frames and rotations (MODEL.md section 1).
+"""Frames and rotations (docs/model.md: frames and unknowns).
 
 Inertial frame: X along the initial tow direction, Y to starboard, Z down.
 The cable's local frame is D(vt, vp) = Ry(vt) Rz(vp) with columns (t, n, b) in

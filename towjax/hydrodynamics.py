@@ -1,4 +1,4 @@
-"""Hydrodynamic and hydrostatic loads on the towed vehicle (MODEL.md section 5).
+"""Hydrodynamic and hydrostatic loads on the towed vehicle (docs/model.md: the towed vehicle).
 
 Body axes: x forward, y starboard, z down, origin at the hull's geometric centre.
 Generalised forces tau = (X, Y, Z, K, M, N) in N and N m; velocities
@@ -18,7 +18,7 @@ from towjax.linalg import matmul, matvec
 EPS_SPEED = 1e-6
 
 # Gauss-Legendre nodes on [-1, 1] for the integrals along the hull.
-_GL_X, _GL_W = (jnp.asarray(a) for a in np.polynomial.legendre.leggauss(16))
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 
 
 def lift_slope(aspect_ratio: Array) -> Array:
@@ -34,7 +34,7 @@ def lift_coefficient(alpha: Array, aspect_ratio: Array, effectiveness: Array,
 
 
 #: Spanwise Gauss-Legendre stations of a fin (see :func:`fin_load`).
-_SPAN_X, _SPAN_W = (jnp.asarray(a) for a in np.polynomial.legendre.leggauss(4))
+_SPAN_X, _SPAN_W = np.polynomial.legendre.leggauss(4)
 
 
 def fin_load(chord, span, position, normal_axis, delta, effectiveness, cd0, oswald,
@@ -50,8 +50,8 @@ def fin_load(chord, span, position, normal_axis, delta, effectiveness, cd0, oswa
 
     The load is integrated over the span (strip theory, 4 Gauss points about the
     reference point ``position``; the span runs along y for a horizontal fin and
-    along z for a vertical one). Without rotation this equals MODEL.md's single-point
-    fin; with rotation it adds the fin's roll (and yaw/pitch) damping, which a
+    along z for a vertical one). Without rotation this equals the single-point
+    fin of docs/model.md; with rotation it adds the fin's roll (and yaw/pitch) damping, which a
     single point at y = 0 misses entirely.
 
     Several fins at once: every fin argument with a leading axis of fins (scalars

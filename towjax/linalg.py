@@ -1,6 +1,6 @@
 """Structured linear algebra for the Newton step: block-tridiagonal LU, O(N).
 
-The coupled step's Jacobian, with rows grouped six at a time (MODEL.md section 6,
+The coupled step's Jacobian, with rows grouped six at a time (docs/model.md: Newton step,
 see :mod:`towjax.system` for the ordering), is block tridiagonal: N blocks of
 6x6 followed by one last, larger block that also holds the terminal's unknowns.
 

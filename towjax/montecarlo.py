@@ -52,9 +52,9 @@ from towjax import metrics as _metrics
 from towjax._xla import RUN_COMPILE_OPTIONS
 from towjax.currents import GaussMarkovCurrent, SumCurrent
 from towjax.errors import ConfigError
+from towjax.progress import ProgressBar
 from towjax.results import OK, STATUS_TEXT
 from towjax.schemes import BoxScheme, Scheme
-from towjax.simulation import progress_bar
 from towjax.solver import NewtonOptions
 from towjax.trajectory import closed_loop_run
 
@@ -343,24 +343,29 @@ def _measures(traj, spec: RunSpec) -> tuple[dict, dict]:
     return m, {name: getattr(traj, name) for name in spec.series}
 
 
-def _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec: RunSpec):
+def _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec: RunSpec,
+             checkpoint: bool = False):
     sys_i, loop_i = _apply(system, loop, distribution, theta, key, spec.t_end)
     traj = closed_loop_run(sys_i, loop_i, inputs, dt=spec.dt, t_end=spec.t_end,
                            output_interval=spec.output_interval, scheme=scheme,
-                           options=options, checkpoint=False,
+                           options=options, checkpoint=checkpoint,
                            steady_passes=spec.steady_passes)
     return _measures(traj, spec)
 
 
 def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
                  theta: Mapping[str, Array], key: Array, spec: RunSpec,
-                 options: NewtonOptions | None = None, scheme: Scheme | None = None):
+                 options: NewtonOptions | None = None, scheme: Scheme | None = None,
+                 checkpoint: bool = False):
     """One scenario on its own, unbatched (traceable; what :func:`montecarlo` runs for
-    each member of a batch): ``(measures, series)`` dicts of the run with parameters
-    ``theta`` and current key ``key`` (both from :func:`draw`)."""
+    each member of a batch, and what robust tuning differentiates): ``(measures,
+    series)`` dicts of the run with parameters ``theta`` and current key ``key`` (both
+    from :func:`draw`). ``checkpoint``: the run's output intervals are checkpointed for
+    reverse mode (:func:`towjax.simulation.rollout`)."""
     options = NewtonOptions() if options is None else options
     scheme = BoxScheme() if scheme is None else scheme
-    return _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec)
+    return _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec,
+                    checkpoint)
 
 
 def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, spec, lanes):
@@ -444,10 +449,6 @@ class MonteCarloResult:
     def summary(self, percentiles: Sequence[float] = (5.0, 50.0, 95.0)) -> dict:
         """:func:`summarize` of this result."""
         return summarize(self, percentiles)
-
-
-def _progress(k: int, n_chunks: int, done: int, n: int) -> None:
-    progress_bar(k, n_chunks, f"chunk {k}/{n_chunks} ({done}/{n} scenarios)")
 
 
 _COMPILED: dict = {}
@@ -605,17 +606,18 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
     compiled, compile_s = _compiled(spec, mesh, lanes, (*base, th0, ks0))
     t_run = time.perf_counter()
     outs, pending = [], None
+    bar = ProgressBar(n_chunks) if progress else None
     for c in range(n_chunks):
         ks, th = (ks0, th0) if c == 0 else device_args(c * chunk)
         out = compiled(*base, th, ks)  # dispatched asynchronously: overlaps the fetch below
         if pending is not None:
             outs.append(fetch(pending))
-            if progress:
-                _progress(c, n_chunks, min(c * chunk, n), n)
+            if bar is not None:
+                bar.update(c, f"chunk {c}/{n_chunks} ({min(c * chunk, n)}/{n} scenarios)")
         pending = out
     outs.append(fetch(pending))
-    if progress:
-        _progress(n_chunks, n_chunks, n, n)
+    if bar is not None:
+        bar.update(n_chunks, f"chunk {n_chunks}/{n_chunks} ({n}/{n} scenarios)")
     t_done = time.perf_counter()
 
     meas = {k: np.concatenate([o[0][k] for o in outs])[:n] for k in outs[0][0]}

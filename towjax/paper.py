@@ -1,4 +1,4 @@
-"""The paper's scenario end to end (issue #4): steady state, closed-loop run, Figs. 5-8.
+"""The paper's scenario end to end: steady state, closed-loop run, Figs. 5-8.
 
 ``towjax paper --out DIR`` calls :func:`run_paper` and :func:`write_outputs`: the
 preset vehicle at 3.14 m/s, steady state at delta_m = 7 deg, delta_t = 0.4 deg,
@@ -10,7 +10,6 @@ time stepping, controller, command) from a configuration with a ``[controller]``
 section; ``examples/paper.toml`` is the same scenario as the default.
 """
 
-import json
 from pathlib import Path
 
 import jax
@@ -18,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import presets
-from towjax.results import CSV_FORMAT, Results
+from towjax.files import write_csv, write_json
+from towjax.results import Results
 from towjax.simulation import simulate
 from towjax.steady import steady_state
 
@@ -167,8 +167,7 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path, *, start_s: float = 
             "delta_main_deg": res.extra["delta_main_deg"],
             "delta_tail_deg": res.extra["delta_tail_deg"], "top_tension_N": res.top_tension,
             "bottom_tension_N": res.bottom_tension, "layback_m": res.layback}
-    np.savetxt(out / "timeseries.csv", np.column_stack(list(cols.values())), delimiter=",",
-               header=",".join(cols), comments="", fmt=CSV_FORMAT)
+    write_csv(out / "timeseries.csv", cols)
     summary = paper_metrics(res, cmd, limit_deg=limit_deg, from_s=from_s)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     return summary

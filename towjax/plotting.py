@@ -17,13 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from towjax.controller import GRADES
 from towjax.postprocess import horizontal_distance, steady_shape, steady_summary
 
-__all__ = ["plot_cable_snapshots", "plot_fan_chart", "plot_metric_histograms",
-           "plot_steady_shape", "plot_time_histories", "save_figure"]
+__all__ = ["plot_cable_snapshots", "plot_control_surface", "plot_fan_chart",
+           "plot_metric_histograms", "plot_steady_shape", "plot_time_histories", "pyplot",
+           "save_figure"]
 
 
-def _pyplot():
+def pyplot():
     """matplotlib.pyplot, with the Agg backend where there is no display."""
     import matplotlib
 
@@ -63,7 +65,7 @@ def plot_cable_snapshots(results: Any, times: Sequence[float] | None = None, ax:
     Returns:
         The figure.
     """
-    plt = _pyplot()
+    plt = pyplot()
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
     t = np.asarray(results.t)
@@ -97,7 +99,7 @@ def plot_time_histories(results: Any, fig: Any = None):
     Returns:
         The figure (four panels, six for a vehicle, with a shared time axis, s).
     """
-    plt = _pyplot()
+    plt = pyplot()
     extra = dict(getattr(results, "extra", {}) or {})
     attitude = [k for k in ("roll_deg", "pitch_deg") if k in extra]
     deflections = [k for k in extra if k.startswith("delta_") and k.endswith("_deg")]
@@ -149,7 +151,7 @@ def plot_steady_shape(steady_state: Any, system: Any, fig: Any = None):
     Returns:
         The figure.
     """
-    plt = _pyplot()
+    plt = pyplot()
     if fig is None:
         fig = plt.figure(figsize=(10, 4.5), layout="constrained")
     ax_shape, ax_tension = fig.subplots(1, 2, width_ratios=[3, 2])
@@ -192,7 +194,7 @@ def plot_fan_chart(t: Any, values: Any, command: Any = None, *,
     Returns:
         The figure.
     """
-    plt = _pyplot()
+    plt = pyplot()
     if ax is None:
         fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
     t = np.asarray(t, dtype=float)
@@ -234,7 +236,7 @@ def plot_metric_histograms(metrics: Any, names: Sequence[str] | None = None, *,
     Returns:
         The figure; dashed lines mark the 5th, 50th and 95th percentiles.
     """
-    plt = _pyplot()
+    plt = pyplot()
     groups = [metrics] if hasattr(metrics, "keys") else list(metrics)
     names = list(groups[0]) if names is None else list(names)
     labels = [None] * len(groups) if labels is None else list(labels)
@@ -286,5 +288,22 @@ def save_figure(fig: Any, path: str | os.PathLike, *, dpi: int = 150, close: boo
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(p, dpi=dpi)
     if close:
-        _pyplot().close(fig)
+        pyplot().close(fig)
     return p
+
+
+def plot_control_surface(z: np.ndarray, title: str = "Fuzzy control surface", fig: Any = None):
+    """Heat map with contours of a (19, 19) fuzzy control surface z (rows dE, columns E:
+    :func:`towjax.controller.surface`); the Figure."""
+    plt = pyplot()
+    if fig is None:
+        fig = plt.figure(figsize=(6.4, 5.2))
+    ax = fig.add_subplot(1, 1, 1)
+    ext = (GRADES[0] - 0.5, GRADES[-1] + 0.5, GRADES[0] - 0.5, GRADES[-1] + 0.5)
+    im = ax.imshow(z, origin="lower", extent=ext, cmap="RdBu_r", vmin=-9, vmax=9)
+    ax.contour(GRADES, GRADES, z, levels=np.arange(-8, 9, 2), colors="k", linewidths=0.5)
+    ax.set_xlabel("scaled error E = K_E e (grade)")
+    ax.set_ylabel("scaled error rate dE = K_D de/dt (grade)")
+    ax.set_title(title)
+    fig.colorbar(im, ax=ax, label="controller output z (grade)")
+    return fig

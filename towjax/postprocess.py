@@ -1,6 +1,6 @@
 """Derived quantities of a steady state or a cable shape (NumPy; no physics).
 
-Conventions (MODEL.md section 1): Z is down, so depth = Z; node 0 is the body
+Conventions (docs/model.md: frames and unknowns): Z is down, so depth = Z; node 0 is the body
 end, node N the ship end. *Layback* is the horizontal distance from the ship's tow
 point to the body; the cable's angle below the horizontal at a node is
 ``degrees(asin(-t_Z))`` with ``t = frames.tangent(vt, vp)`` the tangent toward

@@ -1,4 +1,4 @@
-"""Presets: the paper's towed system (MODEL.md section 9, the source paper's Table 1).
+"""Presets: the paper's towed system (docs/model.md: the paper preset; the source paper's Table 1).
 
 Table 1 is written with its x axis toward the tail; in towjax's body frame
 (x forward, z down, origin at the hull centre) the positions are: tow point
@@ -10,7 +10,7 @@ The paper does not give EA, the drag coefficients, the displaced volume, the
 CG/CB or the fins' lift effectiveness. Chosen (with the reason):
 
 - cable EA = 1.0e7 N (a 15 mm steel-armoured tow cable), Cdn = 1.5, Cdt = 0.01,
-  Ca = 1 (MODEL.md defaults; typical of stranded cable);
+  Ca = 1 (the model's defaults, docs/model.md; typical of stranded cable);
 - hull axial Cx = 0.85 on the frontal area: the paper's "circular cylindrical
   main body" taken as flat-ended, Hoerner's value for L/D ~ 6 (a faired nose would
   give ~0.3; the larger drag also keeps a healthier cable tension at the
@@ -95,7 +95,7 @@ def paper_deflections() -> jnp.ndarray:
 
 #: Controller gains of the paper scenario (the paper gives none). Chosen by a grid
 #: search over the paper run (N = 50, paper-exact controller, printed table,
-#: positional form) for the metrics of issue #4 (t >= 400 s): depth loop
+#: positional form) for the paper's metrics (t >= 400 s): depth loop
 #: K_E = 6 grades/m, K_D = 5 grades/(m/s), K_U = 1 deg/grade; pitch loop
 #: K_E = 3 grades/deg, K_D = 3 grades/(deg/s), K_U = 0.2 deg/grade. Measured:
 #: depth RMS 0.19 m, max 0.38 m, |pitch| <= 0.44 deg, never at a limit. A small tail

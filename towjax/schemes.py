@@ -1,4 +1,4 @@
-"""Time schemes applied to the same residual (MODEL.md section 3).
+"""Time schemes applied to the same residual (docs/model.md: discretisation).
 
 A scheme says at which time levels the (affine-in-rates) equations are evaluated,
 with what weights, and what time derivative to use there. Both schemes below are

@@ -1,4 +1,5 @@
-"""Ship motion: the tow point's velocity S(t) as a function of time (MODEL.md section 4).
+"""Ship motion: the tow point's velocity S(t) as a function of time (docs/model.md:
+boundary conditions and terminals).
 
 A ship model is any PyTree with ``velocity(t) -> (3,)`` (inertial X, Y, Z-down
 components, m/s) and an attribute ``start_position`` (3,) (m, tow point at t = 0);

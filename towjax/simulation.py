@@ -1,4 +1,5 @@
-"""Time integration: the whole run as one jitted ``lax.scan`` (MODEL.md sections 3, 6).
+"""Time integration: the whole run as jitted ``lax.scan`` segments (docs/model.md:
+discretisation, Newton step).
 
 Each step (paper's flow chart, steps 3-5): ship motion at t^{i+1} -> currents at
 the previous positions -> predictor -> Newton on the step equations with the
@@ -8,8 +9,8 @@ Python entry point raises unless asked not to.
 """
 
 import dataclasses
-import sys
 import time as _time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -18,9 +19,11 @@ from jax import Array, lax
 
 from towjax import linalg
 from towjax._xla import RUN_COMPILE_OPTIONS, outer_loop_boundary
-from towjax.errors import ConfigError
+from towjax.errors import ConfigError, RunInterrupted
 from towjax.linalg import BlockFactor
+from towjax.progress import ProgressBar
 from towjax.results import (  # noqa: F401
+    INTERRUPTED,
     NON_FINITE,
     NOT_CONVERGED,
     OK,
@@ -131,25 +134,28 @@ def _first_factor(system: TowSystem, scheme: Scheme, scales: Scales, state0: Sta
     return lax.stop_gradient(linalg.factor(mat))
 
 
-def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
-            options: NewtonOptions, loop, scheme: Scheme, n_out: int, every: int,
-            progress: bool = False, checkpoint: bool = False):
-    """The whole run as a traceable function (no Python checks): ``n_out`` outputs, one
-    every ``every`` steps of ``dt`` (s) from ``state0``.
+def _start(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
+           loop, scheme: Scheme) -> tuple:
+    """The carry of a run at its start: (state, factor, have-factor flag, status, first
+    failure, controller memory and deflections)."""
+    fail0 = dict(time=jnp.zeros(()), residual=jnp.zeros(()), iterations=jnp.int32(0),
+                 depth=jnp.zeros(()), node=jnp.int32(0), tension=jnp.zeros(()))
+    fac0 = _first_factor(system, scheme, scales, state0, dt, inputs, loop)
+    if loop is None:
+        ctrl0 = (jnp.zeros(0), inputs.at(state0.time))
+    else:
+        ctrl0 = loop.init(inputs.at(state0.time),
+                          system.terminal.measure(state0.z, state0.positions[0]), state0.time)
+    return (state0, fac0, jnp.bool_(True), jnp.int32(OK), fail0, ctrl0)
 
-    This is what :func:`simulate` compiles, and what objectives differentiate: with
-    ``checkpoint=True`` every output interval is a ``jax.checkpoint`` segment (only the
-    carry at output times is stored by reverse mode; the steps are recomputed in the
-    backward pass), so the memory of ``jax.grad`` grows with ``n_out``, not with the
-    number of steps. Each Newton solve is differentiated implicitly
-    (:func:`towjax.solver.implicit_solve`).
 
-    Returns ``(states, stats, status, failure)``: the :class:`State` at each output
-    time (leading axis ``n_out``); per-step (iterations, residual, factorizations,
-    deflections) with shape (n_out, every, ...); the run's status code and the first
-    failure's data.
-    """
-    system = prepared(system)
+def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Schedule,
+             options: NewtonOptions, loop, scheme: Scheme, carry: tuple, k0, n_out: int,
+             every: int, checkpoint: bool = False, n_valid=None):
+    """``n_out`` output intervals of ``every`` steps from the carry at output ``k0``
+    (only the first ``n_valid`` of them when given: the others leave the carry as it
+    is, and their outputs are to be dropped). Returns the carry and (states, per-step
+    statistics)."""
 
     def one(carry, k):
         old, fac, have_fac, status, fail, ctrl = carry
@@ -159,22 +165,20 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
             step_inputs = Schedule.constant(ctrl[1])
         new, st, fac = step(system, scheme, options, scales, old, dt, step_inputs, fac,
                             have_fac)
-        status, fail, new, ctrl = _record(system, loop, state0.time, dt, k, status, fail, old,
-                                          new, st, ctrl)
+        status, fail, new, ctrl = _record(k, status, fail, old, new, st, ctrl)
         # The run starts with a factor (_first_factor); after a failure none is reused.
         have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
         return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
                                                            st["factorizations"], ctrl[1])
 
-    def _record(system, loop, t0, dt, k, status, fail, old, new, st, ctrl):
+    def _record(k, status, fail, old, new, st, ctrl):
         """The run's status and first failure, the state frozen after a failure, and
         (closed loop: the paper's flow chart, steps 6-8) measure, errors, deflections."""
         bad = (status == OK) & (st["status"] != OK)
         fail = jax.tree_util.tree_map(
             lambda f, v: jnp.where(bad, v, f), fail,
             dict(time=new.time, residual=st["residual"], iterations=st["iterations"],
-                 depth=st["min_depth"],
-                 node=st["node"], tension=st["min_tension"]))
+                 depth=st["min_depth"], node=st["node"], tension=st["min_tension"]))
         status = jnp.where(status == OK, st["status"], status)
         # After a failure the state is frozen (outputs stay finite and flagged).
         keep = status != OK
@@ -185,71 +189,120 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
             ctrl = loop.update(ctrl[0], new.time, dt, meas)
         return status, fail, new, ctrl
 
-    def chunk(carry, k):
+    def interval(carry, k):
         # Keeps this loop (over output intervals) out of XLA's loop fusion: see
         # towjax._xla.outer_loop_boundary (compile time of gradients).
         old = carry[0]
         carry = (dataclasses.replace(old, time=outer_loop_boundary(old.time)), *carry[1:])
         carry, stats = lax.scan(one, carry, k * every + jnp.arange(every))
-        if progress:
-            jax.debug.callback(_progress_print, k + 1, n_out, carry[0].time)
         return carry, (carry[0], stats)
 
     if checkpoint:
-        chunk = jax.checkpoint(chunk)
-    fail0 = dict(time=jnp.zeros(()), residual=jnp.zeros(()), iterations=jnp.int32(0),
-                 depth=jnp.zeros(()),
-                 node=jnp.int32(0), tension=jnp.zeros(()))
-    fac0 = _first_factor(system, scheme, scales, state0, dt, inputs, loop)
-    if loop is None:
-        ctrl0 = (jnp.zeros(0), inputs.at(state0.time))
+        interval = jax.checkpoint(interval)
+    if n_valid is None:
+        chunk = interval
     else:
-        ctrl0 = loop.init(inputs.at(state0.time),
-                          system.terminal.measure(state0.z, state0.positions[0]), state0.time)
-    carry0 = (state0, fac0, jnp.bool_(True), jnp.int32(OK), fail0, ctrl0)
-    (final, _, _, status, fail, _), (states, stats) = lax.scan(chunk, carry0, jnp.arange(n_out))
-    return states, stats, status, fail
+        def chunk(carry, k):
+            # A select, not a lax.cond: a conditional around the steps costs the closed
+            # loop ~30 % (measured); the surplus intervals of a last segment are computed
+            # and dropped.
+            new, out = interval(carry, k)
+            return jax.tree_util.tree_map(partial(jnp.where, k - k0 < n_valid), new, carry), out
+    return lax.scan(chunk, carry, k0 + jnp.arange(n_out))
 
 
-_run = jax.jit(rollout, static_argnames=("scheme", "n_out", "every", "progress", "checkpoint"),
+def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
+            options: NewtonOptions, loop, scheme: Scheme, n_out: int, every: int,
+            checkpoint: bool = False):
+    """The whole run as a traceable function (no Python checks): ``n_out`` outputs, one
+    every ``every`` steps of ``dt`` (s) from ``state0``.
+
+    This is what objectives differentiate (and, in segments, what :func:`simulate`
+    runs): with ``checkpoint=True`` every output interval is a ``jax.checkpoint``
+    segment (only the carry at output times is stored by reverse mode; the steps are
+    recomputed in the backward pass), so the memory of ``jax.grad`` grows with
+    ``n_out``, not with the number of steps. Each Newton solve is differentiated
+    implicitly (:func:`towjax.solver.implicit_solve`).
+
+    Returns ``(states, stats, status, failure)``: the :class:`State` at each output
+    time (leading axis ``n_out``); per-step (iterations, residual, factorizations,
+    deflections) with shape (n_out, every, ...); the run's status code and the first
+    failure's data.
+    """
+    system = prepared(system)
+    carry0 = _start(system, state0, scales, dt, inputs, loop, scheme)
+    carry, (states, stats) = _advance(system, state0.time, scales, dt, inputs, options, loop,
+                                      scheme, carry0, 0, n_out, every, checkpoint)
+    return states, stats, carry[3], carry[4]
+
+
+def _run_segment(system: TowSystem, state0: State, scales: Scales, dt: Array,
+                 inputs: Schedule, options: NewtonOptions, loop, carry: tuple, k0: Array,
+                 n_valid: Array, *, scheme: Scheme, n_out: int, every: int):
+    """One segment of :func:`simulate`'s run: outputs ``k0 .. k0 + n_valid - 1`` (of a
+    compiled size ``n_out``) from ``carry`` (ignored at ``k0 = 0``: the run's start)."""
+    system = prepared(system)
+    carry = lax.cond(k0 == 0, lambda c: _start(system, state0, scales, dt, inputs, loop, scheme),
+                     lambda c: c, carry)
+    return _advance(system, state0.time, scales, dt, inputs, options, loop, scheme, carry, k0,
+                    n_out, every, n_valid=n_valid)
+
+
+_run = jax.jit(_run_segment, static_argnames=("scheme", "n_out", "every"),
                compiler_options=RUN_COMPILE_OPTIONS)
+
+#: Steps in one compiled segment of a :func:`simulate` run. Between segments Python
+#: draws the progress bar and sees Ctrl-C, so this bounds how long an interrupt
+#: waits (about a second of a closed-loop run at N = 100).
+SEGMENT_STEPS = 1000
+
+def segment_outputs(n_out: int, every: int) -> int:
+    """Outputs per compiled segment of a run of ``n_out`` outputs of ``every`` steps:
+    about :data:`SEGMENT_STEPS` steps, or for a shorter run the power of two at or
+    above its length, so that runs of any length share a few programs (the surplus
+    intervals of a last segment are computed and dropped)."""
+    full = max(1, SEGMENT_STEPS // every)
+    return full if n_out >= full else min(full, 1 << (n_out - 1).bit_length())
+
 
 #: Compiled runs of this process, by the structure and shapes of their arguments.
 _COMPILED: dict = {}
 
 
 def _compiled_run(args: tuple, kw: dict):
-    """The compiled :func:`rollout` for ``args`` (compiled once per process for each
-    structure and set of shapes; across processes the persistent compilation cache
-    serves it) and the seconds its compilation took here (0 when reused)."""
+    """The compiled segment (:func:`_run_segment`) for ``args`` (compiled once per process
+    for each structure and set of shapes; across processes the persistent compilation cache
+    serves it), a placeholder carry for its first call, and the seconds its compilation
+    took here (0 when reused)."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     sig = (tuple(sorted(kw.items())), treedef,
            tuple((jnp.shape(x), jnp.result_type(x), bool(getattr(x, "weak_type", False)))
                  for x in leaves))
     hit = _COMPILED.get(sig)
     if hit is not None:
-        return hit, 0.0
+        return (*hit, 0.0)
     t0 = _time.perf_counter()
-    compiled = _run.lower(*args, **kw).compile()
-    _COMPILED[sig] = compiled
-    return compiled, _time.perf_counter() - t0
+    system, state0, scales, dt, inputs, _, loop = args
+    shapes = jax.eval_shape(lambda s, x0, sc, h, u, lp: _start(prepared(s), x0, sc, h, u, lp,
+                                                               kw["scheme"]),
+                            system, state0, scales, dt, inputs, loop)
+    carry = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    compiled = _run.lower(*args, carry, jnp.int32(0), jnp.int32(1), **kw).compile()
+    _COMPILED[sig] = (compiled, carry)
+    return compiled, carry, _time.perf_counter() - t0
 
 
-def progress_bar(k: int, n: int, text: str) -> None:
-    """Draw ``[####....]  pp.p% text`` for k of n done on stderr (a newline at k = n)."""
-    width = 30
-    filled = int(width * k / n)
-    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {100 * k / n:5.1f}% {text}")
-    if k == n:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
-def _progress_print(k, n, t):
-    k, n = int(k), int(n)
-    if k != n and (100 * k) // n == (100 * (k - 1)) // n:
-        return  # redraw once per percent
-    progress_bar(k, n, f"t = {float(t):9.2f} s")
+def _frozen(last: tuple, n: int, every: int, dt: float) -> tuple:
+    """``n`` more outputs after a run stopped (failed or interrupted): the last state
+    frozen at the later output times, zero step statistics, the last deflections."""
+    states, stats = last
+    t_last = states.time[-1]
+    times = t_last + every * dt * np.arange(1, n + 1)
+    frozen = jax.tree_util.tree_map(lambda a: np.repeat(a[-1:], n, axis=0), states)
+    frozen = dataclasses.replace(frozen, time=times)
+    zeros = [np.zeros((n, every), s.dtype) for s in stats[:3]]
+    deflections = np.repeat(stats[3][-1:, -1:], n, axis=0).repeat(every, axis=1)
+    return frozen, (*zeros, deflections)
 
 
 def _check_initial(system: TowSystem, initial: SteadyState) -> None:
@@ -284,9 +337,15 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         inputs: terminal inputs (e.g. control deflections in rad, in the order of
             ``Vehicle.control_names``): an array (constant) or a
             :class:`~towjax.schedules.Schedule` (a function of time).
-        raise_on_failure: raise :class:`ConvergenceError` / :class:`SlackCableError` on
-            the first failed step (else return the results, flagged, state frozen).
-        progress: print a progress bar to stderr.
+        raise_on_failure: raise :class:`ConvergenceError` / :class:`SlackCableError` /
+            :class:`OutOfWaterError` on the first failed step (else return the results,
+            flagged, the state frozen after the failure: those steps are not computed).
+        progress: print a progress bar to stderr (:class:`towjax.progress.ProgressBar`).
+
+    The run is computed in segments of about :data:`SEGMENT_STEPS` steps (one compiled
+    program); Ctrl-C stops it at the end of the current segment and raises
+    :class:`towjax.errors.RunInterrupted`, whose ``results`` hold the outputs computed
+    until then.
         loop: a closed control loop (see :mod:`towjax.closed_loop`): after every step it
             measures the solved state (``terminal.measure``) and sets the deflections of
             the next step (the paper's flow chart, steps 3-9); ``inputs`` then gives the
@@ -303,13 +362,40 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     inputs = as_schedule(inputs)
     state0 = initial.state
     args = (system, state0, initial.scales, jnp.asarray(dt), inputs, options, loop)
-    kw = dict(scheme=scheme, n_out=n_out, every=every, progress=progress)
-
-    compiled, compile_s = _compiled_run(args, kw)
+    seg = segment_outputs(n_out, every)
+    compiled, carry, compile_s = _compiled_run(args, dict(scheme=scheme, n_out=seg,
+                                                          every=every))
+    bar = ProgressBar(n_out) if progress else None
     t1 = _time.perf_counter()
-    states, stats, status, fail = compiled(*args)
-    jax.block_until_ready(states)
+    pieces, done, status = [], 0, OK
+    # Segment by segment: Python sees Ctrl-C between them; after a failure the rest of
+    # the run is not computed.
+    try:
+        while done < n_out and status == OK:
+            n_valid = min(seg, n_out - done)
+            new_carry, out = compiled(*args, carry, jnp.int32(done), jnp.int32(n_valid))
+            pieces.append(jax.tree_util.tree_map(lambda a, m=n_valid: np.asarray(a)[:m], out))
+            carry, done = new_carry, done + n_valid
+            status = int(carry[3])
+            if bar is not None:
+                bar.update(done, f"t = {float(pieces[-1][0].time[-1]):9.2f} s")
+        interrupted = False
+    except KeyboardInterrupt:
+        interrupted = True
+        done = sum(len(p[0].time) for p in pieces)
+        status = int(carry[3]) if pieces else OK
     t2 = _time.perf_counter()
+    if not pieces:  # interrupted before the first output
+        raise RunInterrupted(float(state0.time))
+    if done < n_out:  # after a failure or an interrupt: the state frozen to the end
+        pieces.append(_frozen(pieces[-1], n_out - done, every, dt))
+    states, stats = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
+    if interrupted and status == OK:
+        status = INTERRUPTED
+        fail = dict(time=float(state0.time) + done * every * dt + dt, residual=0.0,
+                    iterations=0, depth=0.0, node=0, tension=0.0)
+    else:
+        fail = jax.tree_util.tree_map(np.asarray, carry[4])
 
     def with_initial(a0, a):
         return np.concatenate([np.asarray(a0)[None], np.asarray(a)], axis=0)
@@ -325,7 +411,6 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     describe = getattr(system.terminal, "describe", None)
     extra = ({k: np.asarray(v) for k, v in describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
              if describe is not None else {})
-    status = int(status)
     failure = {k: float(v) if k in ("time", "residual", "tension", "depth") else int(v)
                for k, v in fail.items()} if status != OK else {}
     res = Results(
@@ -338,6 +423,8 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         newton_residual=np.asarray(stats[1]).reshape(-1),
         factorizations=np.asarray(stats[2]).reshape(-1),
         status=status, failure=failure, compile_s=compile_s, run_s=t2 - t1)
+    if interrupted:
+        raise RunInterrupted(failure.get("time", float(times[-1])), res.until_failure())
     if raise_on_failure:
         res.raise_for_status()
     return res

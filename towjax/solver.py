@@ -1,4 +1,4 @@
-"""Newton's method on the step equations with the structured solve (MODEL.md section 6).
+"""Newton's method on the step equations with the structured solve (docs/model.md: Newton step).
 
 Two variants share one loop:
 

@@ -1,4 +1,4 @@
-"""Steady towing: the initial condition of every run (MODEL.md section 7).
+"""Steady towing: the initial condition of every run (docs/model.md: steady state).
 
 1. The terminal's equilibrium gives the cable-end tension and angles (and Z).
 2. Shooting: with every cable point moving at the ship velocity S and no

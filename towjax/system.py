@@ -1,4 +1,5 @@
-"""The coupled system and its discrete step equations (MODEL.md sections 3, 4, 6).
+"""The coupled system and its discrete step equations (docs/model.md: discretisation,
+boundary conditions and terminals, Newton step).
 
 :class:`TowSystem` describes the physical system (cable, terminal, ship, water,
 current). :func:`step_residual` returns, for a trial new level, the scaled residual of

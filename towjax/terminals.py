@@ -1,4 +1,4 @@
-"""Terminals: what hangs on the cable's node 0 (MODEL.md section 4).
+"""Terminals: what hangs on the cable's node 0 (docs/model.md: boundary conditions and terminals).
 
 A terminal contributes ``n_unknowns`` unknowns Z (with rates Zdot), three
 **coupling** equations (velocity of the cable end = velocity of the attachment
@@ -15,7 +15,7 @@ Methods every terminal provides:
 - ``scales(tension_ref, speed_ref) -> (z_scale, dynamics_scale)``: magnitudes that
   make unknowns and equations O(1) for the Newton solve
 - ``steady_end(ship_velocity, current, inputs, water) -> (T0, vt0, vp0, z)``: the
-  cable-end values and Z in steady towing (MODEL.md section 7 step 1)
+  cable-end values and Z in steady towing (docs/model.md: steady state)
 - ``body_position(z, r0) -> (3,)``: position of the body's reference point given the
   cable-end position r0
 - ``rate_terms(zdot, water) -> (n_unknowns,)``: the part of ``dynamics`` that holds

@@ -77,7 +77,9 @@ def solve_steady_targets(make: Callable[[Array], tuple[TowSystem, Array]], p0: A
         if not np.all(np.isfinite(np.asarray(step))):
             break
         p = p + step
-    raise ConvergenceError(0.0, float(jnp.max(jnp.abs(r))), max_iterations, what=what)
+    raise ConvergenceError(0.0, float(jnp.max(jnp.abs(r))), max_iterations, what=what,
+                           hint="the targets may be out of the fins' reach: check the depth "
+                           "and pitch asked for, or start from another guess")
 
 
 def trim(system: TowSystem, depth: float, pitch: float = 0.0,
@@ -89,6 +91,10 @@ def trim(system: TowSystem, depth: float, pitch: float = 0.0,
     if n != 2:
         raise ConfigError("body.fin", n, "trim needs exactly two movable fins (main wing, "
                           "tail); this vehicle has a different number")
+    if not 0.0 < float(depth) < float(system.cable.length):
+        raise ConfigError("depth", float(depth), "must be between 0 and the cable's length "
+                          f"({float(system.cable.length):g} m): a towed body hangs below the "
+                          "ship, at most a cable's length deep")
     guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
     return solve_steady_targets(lambda d: (system, d), guess, jnp.array([depth, pitch]))
 

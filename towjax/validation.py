@@ -17,13 +17,26 @@ there; call them on concrete inputs at the Python entry point).
 """
 
 import math
-import numbers
 from typing import Any
 
 import jax
 import numpy as np
 
 from towjax.cable import Cable
+from towjax.checks import (  # noqa: F401 (the checks are part of this module's API)
+    MAX_OUTPUT_BYTES,
+    MAX_STEPS,
+    SYMMETRY_RTOL,
+    as_plain,
+    as_scalar,
+    check_array,
+    check_integer,
+    check_number,
+    check_symmetric,
+    is_traced,
+    time_grid,
+    validate_gauss_markov,
+)
 from towjax.currents import (
     GaussMarkovCurrent,
     LinearShearCurrent,
@@ -58,195 +71,6 @@ __all__ = [
     "validate_vehicle",
     "validate_water",
 ]
-
-#: Relative tolerance of the symmetry check of mass and inertia matrices.
-SYMMETRY_RTOL = 1e-9
-
-
-#: Runs longer than this many steps are refused before compiling (a typo in dt is the
-#: usual cause); ``TOWJAX_MAX_STEPS`` raises the bound.
-MAX_STEPS = 50_000_000
-#: The most memory the stored outputs of a run may take, bytes (``TOWJAX_MAX_OUTPUT_GB``).
-MAX_OUTPUT_BYTES = 8 * 2**30
-
-
-def _env_bound(name: str, default: float) -> float:
-    import os
-
-    raw = os.environ.get(name, "").strip()
-    if not raw:
-        return default
-    try:
-        value = float(raw)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(name, raw, "must be a number > 0")
-    return value
-
-
-def time_grid(dt: Any, t_end: Any, output_interval: Any = None, *, prefix: str = "",
-              n_nodes: int | None = None) -> tuple[int, int]:
-    """The run's time grid: ``(n_out, every)``, outputs and steps per output.
-
-    dt, t_end and output_interval (None: every step) are finite numbers > 0 (s),
-    output_interval a whole multiple of dt and t_end of output_interval; the number of
-    steps is at most :data:`MAX_STEPS` and, with ``n_nodes``, the stored outputs
-    (nodes x 9 values) at most :data:`MAX_OUTPUT_BYTES`. Errors name
-    ``prefix + "dt"`` etc. (``"simulation."`` for a configuration file).
-    """
-    values = {}
-    for name, v in (("dt", dt), ("t_end", t_end), ("output_interval", output_interval)):
-        if v is None and name == "output_interval":
-            values[name] = None
-            continue
-        if is_traced(v):
-            raise ConfigError(f"{prefix}{name}", "a traced value", "must be a concrete number "
-                              "(it sets the number of steps, fixed when compiling)")
-        if not isinstance(v, bool) and not isinstance(v, numbers.Real) and np.ndim(v) == 0:
-            try:  # a NumPy or JAX scalar
-                v = float(v)
-            except (TypeError, ValueError):
-                pass
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
-                or not v > 0.0:
-            raise ConfigError(f"{prefix}{name}", v, "must be a finite number > 0 (s)")
-        values[name] = float(v)
-    dt, t_end, output_interval = values["dt"], values["t_end"], values["output_interval"]
-    interval = dt if output_interval is None else output_interval
-    every = round(interval / dt)
-    if every < 1 or abs(every * dt - interval) > 1e-9 * interval:
-        raise ConfigError(f"{prefix}output_interval", output_interval,
-                          f"must be a whole multiple of {prefix}dt = {dt:g} s")
-    n_out = round(t_end / interval)
-    if n_out < 1 or abs(n_out * interval - t_end) > 1e-9 * t_end:
-        raise ConfigError(f"{prefix}t_end", t_end,
-                          f"must be a whole multiple of the output interval {interval:g} s")
-    n_steps = n_out * every
-    max_steps = _env_bound("TOWJAX_MAX_STEPS", MAX_STEPS)
-    if n_steps > max_steps:
-        raise ConfigError(f"{prefix}dt", dt, f"gives {n_steps:,} steps to t_end = {t_end:g} s, "
-                          f"more than {int(max_steps):,} (set TOWJAX_MAX_STEPS to allow more)")
-    if n_nodes is not None:
-        size = (n_out + 1) * n_nodes * 9 * 8
-        max_bytes = _env_bound("TOWJAX_MAX_OUTPUT_GB", MAX_OUTPUT_BYTES / 2**30) * 2**30
-        if size > max_bytes:
-            raise ConfigError(f"{prefix}output_interval", interval,
-                              f"stores {n_out + 1:,} outputs of {n_nodes} nodes "
-                              f"({size / 2**30:.1f} GB), more than {max_bytes / 2**30:g} GB "
-                              "(a longer output interval, or set TOWJAX_MAX_OUTPUT_GB)")
-    return int(n_out), int(every)
-
-
-def is_traced(value: Any) -> bool:
-    """True if ``value`` is (or contains) a JAX tracer, i.e. has no concrete value."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(value))
-
-
-def _scalar(field: str, value: Any) -> float:
-    """``value`` as a Python float, or ConfigError if it is not a real scalar number."""
-    if isinstance(value, bool | np.bool_) or isinstance(value, str):
-        raise ConfigError(field, value, "must be a number")
-    try:
-        arr = np.asarray(value)
-    except Exception as exc:  # noqa: BLE001 (anything unconvertible is a bad value)
-        raise ConfigError(field, value, "must be a number") from exc
-    if arr.shape != () or arr.dtype.kind not in "iuf":
-        raise ConfigError(field, value, "must be a real scalar number")
-    return float(arr)
-
-
-def check_number(field: str, value: Any, *, minimum: float | None = None,
-                 strict: bool = False) -> None:
-    """Check that ``value`` is a finite real number, optionally >= (or >) ``minimum``.
-
-    Args:
-        field: dotted name for the error message (e.g. ``"cable.length"``).
-        value: the value; a JAX tracer is accepted unchecked.
-        minimum: lower bound, or None for none.
-        strict: require ``value > minimum`` instead of ``value >= minimum``.
-
-    Raises:
-        ConfigError: naming ``field``, the value and what is allowed.
-    """
-    if is_traced(value):
-        return
-    v = _scalar(field, value)
-    if not math.isfinite(v):
-        raise ConfigError(field, value, "must be a finite number")
-    if minimum is not None:
-        if strict and not v > minimum:
-            raise ConfigError(field, value, f"must be a finite number > {minimum:g}")
-        if not strict and not v >= minimum:
-            raise ConfigError(field, value, f"must be a finite number >= {minimum:g}")
-
-
-def check_integer(field: str, value: Any, *, minimum: int | None = None) -> None:
-    """Check that ``value`` is an integer (not a bool, not a float), optionally >= ``minimum``."""
-    if is_traced(value):
-        return
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise ConfigError(field, value, "must be an integer")
-    if minimum is not None and int(value) < minimum:
-        raise ConfigError(field, value, f"must be an integer >= {minimum}")
-
-
-def check_array(field: str, value: Any, *, shape: tuple[int | None, ...] | None = None,
-                minimum: float | None = None, increasing: bool = False) -> np.ndarray | None:
-    """Check a real array: its shape (None entries are free, and must be >= 1), finiteness,
-    an optional lower bound and strictly increasing entries. Returns it as NumPy
-    (None if traced)."""
-    if is_traced(value):
-        return None
-    try:
-        arr = np.asarray(value)
-    except Exception as exc:  # noqa: BLE001
-        raise ConfigError(field, value, "must be an array of numbers") from exc
-    if arr.dtype.kind not in "iuf":
-        raise ConfigError(field, value, "must be an array of real numbers")
-    arr = arr.astype(float)
-    if shape is not None:
-        ok = arr.ndim == len(shape) and all(
-            (n is None and m >= 1) or n == m for n, m in zip(shape, arr.shape, strict=False))
-        if not ok:
-            want = "(" + ", ".join("K" if n is None else str(n) for n in shape) + \
-                ("," if len(shape) == 1 else "") + ")"
-            raise ConfigError(field, _plain(arr), f"must have shape {want}, got {arr.shape}"
-                              + (" with K >= 1" if None in shape else ""))
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(field, _plain(arr), "every entry must be a finite number")
-    if minimum is not None and np.any(arr < minimum):
-        raise ConfigError(field, _plain(arr), f"every entry must be >= {minimum:g}")
-    if increasing and arr.ndim == 1 and np.any(np.diff(arr) <= 0.0):
-        raise ConfigError(field, _plain(arr), "entries must be strictly increasing")
-    return arr
-
-
-def check_symmetric(field: str, value: Any, *, positive_definite: bool = False) -> None:
-    """Check that a square matrix is finite and symmetric (to ``SYMMETRY_RTOL`` of its
-    largest entry), optionally positive definite. A traced value is accepted unchecked."""
-    if is_traced(value):
-        return
-    m = check_array(field, value)
-    if m.ndim != 2 or m.shape[0] != m.shape[1]:
-        raise ConfigError(field, _plain(m), f"must be a square matrix, got shape {m.shape}")
-    scale = float(np.max(np.abs(m))) if m.size else 0.0
-    asym = float(np.max(np.abs(m - m.T))) if m.size else 0.0
-    if asym > SYMMETRY_RTOL * scale:
-        i, j = np.unravel_index(int(np.argmax(np.abs(m - m.T))), m.shape)
-        raise ConfigError(field, _plain(m), f"must be symmetric: entry [{i}][{j}] = "
-                          f"{m[i, j]:g} but [{j}][{i}] = {m[j, i]:g}")
-    if positive_definite:
-        eig = np.linalg.eigvalsh(0.5 * (m + m.T))
-        if not eig[0] > 0.0:
-            raise ConfigError(field, _plain(m), "must be positive definite (smallest "
-                              f"eigenvalue {eig[0]:.4g})")
-
-
-def _plain(arr: np.ndarray) -> Any:
-    """Array as nested Python lists (readable in error messages)."""
-    return np.asarray(arr).tolist()
-
 
 def validate_cable(cable: Cable, prefix: str = "cable") -> None:
     """Cable: length, diameter, mass_per_length, EA, grid_ratio > 0; Cdn, Cdt, Ca >= 0;
@@ -285,7 +109,7 @@ def validate_terminal(terminal: Any, prefix: str = "body") -> None:
         for name in ("elevation", "azimuth"):
             value = getattr(terminal, name)
             if not is_traced(value):
-                value = math.degrees(_scalar(f"{prefix}.{name}_deg", value))
+                value = math.degrees(as_scalar(f"{prefix}.{name}_deg", value))
             check_number(f"{prefix}.{name}_deg", value)
         check_array(f"{prefix}.velocity", terminal.velocity, shape=(3,))
     else:
@@ -316,7 +140,7 @@ def validate_vehicle(vehicle: Vehicle, prefix: str = "body") -> None:
         length = float(vehicle.hull_length)
         distance = float(np.linalg.norm(tow))
         if distance > length:
-            raise ConfigError(f"{prefix}.tow_point", _plain(tow),
+            raise ConfigError(f"{prefix}.tow_point", as_plain(tow),
                               f"is {distance:.4g} m from the hull centre, farther than one "
                               f"hull length ({length:g} m): body axes are x forward, z down, "
                               "origin at the hull centre")
@@ -344,7 +168,7 @@ def validate_vehicle(vehicle: Vehicle, prefix: str = "body") -> None:
             check_number(f"{f}.{name}", getattr(fin, name), minimum=0.0)
         check_array(f"{f}.position", fin.position, shape=(3,))
         if not is_traced(fin.stall_angle):
-            stall = math.degrees(_scalar(f"{f}.stall_angle_deg", fin.stall_angle))
+            stall = math.degrees(as_scalar(f"{f}.stall_angle_deg", fin.stall_angle))
             check_number(f"{f}.stall_angle_deg", stall, minimum=0.0, strict=True)
             if stall > 90.0:
                 raise ConfigError(f"{f}.stall_angle_deg", stall, "must be at most 90 deg")
@@ -362,7 +186,7 @@ def _validate_mass_matrix(vehicle: Vehicle, water: Water, prefix: str = "body") 
     total = np.asarray(vehicle.mass_matrix(water), dtype=float)
     eig = np.linalg.eigvalsh(0.5 * (total + total.T))
     if not eig[0] > 0.0:
-        raise ConfigError(f"{prefix}.added_mass", _plain(np.asarray(vehicle.added_mass)),
+        raise ConfigError(f"{prefix}.added_mass", as_plain(np.asarray(vehicle.added_mass)),
                           "makes M_RB + M_A not positive definite (smallest eigenvalue "
                           f"{eig[0]:.4g}); the added mass of a body in an ideal fluid is "
                           "positive semi-definite")
@@ -389,10 +213,10 @@ def validate_inputs(terminal: Any, inputs: Any, prefix: str = "controls") -> Any
         field = f"{prefix}.schedule"
         t = check_array(field, inputs.times, shape=(None,))
         if t is not None and np.any(np.diff(t) <= 0.0):
-            raise ConfigError(field, _plain(t), "knot times must be strictly increasing")
+            raise ConfigError(field, as_plain(t), "knot times must be strictly increasing")
         v = check_array(field, inputs.values, shape=(None, None))
         if t is not None and v is not None and v.shape[0] != t.shape[0]:
-            raise ConfigError(field, _plain(v), f"needs one row of values per knot time "
+            raise ConfigError(field, as_plain(v), f"needs one row of values per knot time "
                               f"({t.shape[0]}), got {v.shape[0]}")
         count = v.shape[1]
     else:
@@ -432,12 +256,12 @@ def validate_ship(ship: Any, prefix: str = "ship") -> None:
         wp = check_array(f"{prefix}.waypoints", ship.waypoints, shape=(None, 2))
         if wp is not None:
             if wp.shape[0] < 2:
-                raise ConfigError(f"{prefix}.waypoints", _plain(wp),
+                raise ConfigError(f"{prefix}.waypoints", as_plain(wp),
                                   "needs at least two waypoints [x, y] (m)")
             same = np.flatnonzero(np.all(np.diff(wp, axis=0) == 0.0, axis=1))
             if same.size:
                 i = int(same[0])
-                raise ConfigError(f"{prefix}.waypoints", _plain(wp),
+                raise ConfigError(f"{prefix}.waypoints", as_plain(wp),
                                   f"waypoints [{i}] and [{i + 1}] are the same point")
         check_number(f"{prefix}.speed", ship.speed, minimum=0.0, strict=True)
         check_number(f"{prefix}.dt", ship.dt, minimum=0.0, strict=True)
@@ -453,7 +277,7 @@ def validate_ship(ship: Any, prefix: str = "ship") -> None:
                         increasing=True)
         v = check_array(f"{prefix}.{values}", getattr(ship, values), shape=(None,))
         if t is not None and v is not None and t.shape != v.shape:
-            raise ConfigError(f"{prefix}.{values}", _plain(v),
+            raise ConfigError(f"{prefix}.{values}", as_plain(v),
                               f"must have as many entries as {prefix}.{times} "
                               f"({t.shape[0]}), got {v.shape[0]}")
     check_array(f"{prefix}.start_position", ship.start_position, shape=(3,))
@@ -471,10 +295,10 @@ def validate_heave(heave: Heave, prefix: str = "ship") -> None:
     p = check_array(f"{prefix}.heave_period_s", _atleast_1d(heave.periods), shape=(None,))
     f = check_array(f"{prefix}.heave_phase_deg", _atleast_1d(heave.phases), shape=(None,))
     if p is not None and np.any(p <= 0.0):
-        raise ConfigError(f"{prefix}.heave_period_s", _plain(p), "every period must be > 0 (s)")
+        raise ConfigError(f"{prefix}.heave_period_s", as_plain(p), "every period must be > 0 (s)")
     for name, arr in (("heave_period_s", p), ("heave_phase_deg", f)):
         if a is not None and arr is not None and arr.shape != a.shape:
-            raise ConfigError(f"{prefix}.{name}", _plain(arr),
+            raise ConfigError(f"{prefix}.{name}", as_plain(arr),
                               f"must have as many entries as {prefix}.heave_amplitude "
                               f"({a.shape[0]}), got {arr.shape[0]}")
     check_number(f"{prefix}.heave_start_s", heave.start)
@@ -522,7 +346,7 @@ def validate_current(current: Any, prefix: str = "current") -> None:
         check_array(f"{prefix}.shear", current.shear, shape=(2,))
         limit = current.depth_limit
         if not is_traced(limit):
-            v = _scalar(f"{prefix}.depth_limit", limit)
+            v = as_scalar(f"{prefix}.depth_limit", limit)
             if math.isnan(v) or not v > 0.0:
                 raise ConfigError(f"{prefix}.depth_limit", limit,
                                   "must be a number > 0 (m; inf for no limit)")
@@ -535,7 +359,7 @@ def validate_current(current: Any, prefix: str = "current") -> None:
                         increasing=True)
         v = check_array(f"{prefix}.velocities", current.velocities, shape=(None, 2))
         if d is not None and v is not None and v.shape[0] != d.shape[0]:
-            raise ConfigError(f"{prefix}.velocities", _plain(v),
+            raise ConfigError(f"{prefix}.velocities", as_plain(v),
                               f"needs one [ux, uy] row per depth ({d.shape[0]}), got "
                               f"{v.shape[0]}")
     elif isinstance(current, GaussMarkovCurrent):
@@ -543,7 +367,7 @@ def validate_current(current: Any, prefix: str = "current") -> None:
         s = check_array(f"{prefix}.speeds", current.speeds, shape=(None,))
         b = check_array(f"{prefix}.directions", current.directions, shape=(None,))
         if s is not None and b is not None and s.shape != b.shape:
-            raise ConfigError(f"{prefix}.directions", _plain(b),
+            raise ConfigError(f"{prefix}.directions", as_plain(b),
                               f"must have as many entries as {prefix}.speeds ({s.shape[0]})")
         _check_profile(current.profile, f"{prefix}.profile")
     elif isinstance(current, SinusoidalCurrent):
@@ -552,10 +376,10 @@ def validate_current(current: Any, prefix: str = "current") -> None:
                         shape=(None,))
         f = check_array(f"{prefix}.phases_deg", _atleast_1d(current.phases), shape=(None,))
         if p is not None and np.any(p <= 0.0):
-            raise ConfigError(f"{prefix}.periods_s", _plain(p), "every period must be > 0 (s)")
+            raise ConfigError(f"{prefix}.periods_s", as_plain(p), "every period must be > 0 (s)")
         for name, arr in (("periods_s", p), ("phases_deg", f)):
             if a is not None and arr is not None and arr.shape[0] != a.shape[0]:
-                raise ConfigError(f"{prefix}.{name}", _plain(arr),
+                raise ConfigError(f"{prefix}.{name}", as_plain(arr),
                                   f"needs one entry per row of {prefix}.amplitudes "
                                   f"({a.shape[0]}), got {arr.shape[0]}")
         if current.base is not None:
@@ -568,29 +392,6 @@ def validate_current(current: Any, prefix: str = "current") -> None:
         _validate_leaves(current, prefix)
 
 
-def validate_gauss_markov(*, t_end: Any, dt: Any, mean_speed: Any, speed_sigma: Any,
-                          speed_tau: Any, mean_direction: Any, direction_sigma: Any,
-                          direction_tau: Any, speed_limits: Any = None,
-                          prefix: str = "current") -> None:
-    """Arguments of :meth:`~towjax.currents.GaussMarkovCurrent.sample` (named
-    ``<prefix>.<argument>``): t_end >= 0 and dt > 0 (s); means finite; sigmas >= 0;
-    correlation times tau > 0 (s); speed_limits [lower, upper] with lower < upper.
-    Traced values are skipped."""
-    check_number(f"{prefix}.t_end", t_end, minimum=0.0)
-    check_number(f"{prefix}.dt", dt, minimum=0.0, strict=True)
-    for name, mean, sigma, tau in (("speed", mean_speed, speed_sigma, speed_tau),
-                                   ("direction", mean_direction, direction_sigma,
-                                    direction_tau)):
-        check_number(f"{prefix}.mean_{name}", mean)
-        check_number(f"{prefix}.{name}_sigma", sigma, minimum=0.0)
-        check_number(f"{prefix}.{name}_tau", tau, minimum=0.0, strict=True)
-    if speed_limits is not None and not is_traced(speed_limits):
-        lim = np.asarray(speed_limits, dtype=float)
-        if lim.shape != (2,) or np.isnan(lim).any() or not lim[0] < lim[1]:
-            raise ConfigError(f"{prefix}.speed_limits", _plain(lim),
-                              "must be [lower, upper] (m/s) with lower < upper")
-
-
 def _validate_leaves(tree: Any, prefix: str) -> None:
     """Every numeric leaf of a PyTree finite (names from the tree path)."""
     for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
@@ -601,7 +402,7 @@ def _validate_leaves(tree: Any, prefix: str) -> None:
             name = prefix + "".join(
                 f".{k.name}" if hasattr(k, "name") else f"[{getattr(k, 'idx', k)}]"
                 for k in path)
-            raise ConfigError(name, _plain(arr), "every entry must be a finite number")
+            raise ConfigError(name, as_plain(arr), "every entry must be a finite number")
 
 
 def validate_system(system: TowSystem) -> TowSystem:

@@ -1,5 +1,6 @@
 """The controllable towed vehicle: description, derived properties and its terminal
-equations (MODEL.md sections 1, 4, 5).
+equations (docs/model.md: frames and unknowns, boundary conditions and terminals, the
+towed vehicle).
 
 A :class:`Vehicle` is a PyTree whose numbers are differentiable leaves: hull,
 lifting surfaces (:class:`Fin`), mass properties and tow point. Derived
@@ -295,7 +296,7 @@ class Vehicle:
 
     def equilibrium_residual(self, angles: Array, ship_velocity: Array, current: Array,
                              inputs: Array, water: Water) -> Array:
-        """Moment balance of steady towing (MODEL.md section 7 step 1), / (m g L).
+        """Moment balance of steady towing (docs/model.md: steady state), / (m g L).
 
         With nu = E S, omega = 0 and nu_dot = 0 the force balance is linear in the cable
         force F, so F is eliminated (:meth:`cable_pull_in_equilibrium`) and only the

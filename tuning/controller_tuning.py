@@ -13,16 +13,13 @@ closed-loop run (15,000 steps) and its gradient by reverse mode through the scan
 evaluated in the paper-exact controller (``Scenario.evaluate``), whose metrics are
 what the summary reports.
 
-Run ``python -m tuning.controller_tuning --out DIR`` or ``towjax tune examples/paper.toml
---out DIR``.
+Run it with ``towjax tune examples/paper.toml --out DIR``.
 """
 
-import argparse
 import dataclasses
 import math
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -114,22 +111,3 @@ def gains_for_config(gains: dict) -> dict:
     r = math.radians(1.0)
     p = [gains["pitch.K_E"] * r, gains["pitch.K_D"] * r, math.degrees(gains["pitch.K_U"])]
     return {"depth_gains": d, "pitch_gains": p}
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from towjax.cli import main as towjax_main
-
-    ap = argparse.ArgumentParser(prog="python -m tuning.controller_tuning",
-                                 description="The controller-tuning demonstration (issue #5): "
-                                 "same as `towjax tune examples/paper.toml --out DIR`.")
-    ap.add_argument("--out", required=True, metavar="DIR")
-    ap.add_argument("--maxiter", type=int, default=15)
-    ap.add_argument("--segments", type=int, default=50)
-    args = ap.parse_args(argv)
-    root = Path(__file__).resolve().parent.parent
-    return towjax_main(["tune", str(root / "examples" / "paper.toml"), "--out", args.out,
-                        "--maxiter", str(args.maxiter), "--segments", str(args.segments)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

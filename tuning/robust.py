@@ -34,7 +34,6 @@ Adam step with it would inflate Adam's second moment and freeze the later steps.
 """
 
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Sequence
@@ -49,8 +48,8 @@ from jax.sharding import PartitionSpec as P
 
 from towjax import montecarlo as mc
 from towjax.errors import ConfigError
+from towjax.files import write_csv, write_json
 from towjax.results import OK
-from towjax.trajectory import closed_loop_run
 from tuning import paths
 from tuning.controller_tuning import GAIN_PATHS, Targets, gains_for_config, tracking_objective
 from tuning.optimizers import ProgressPrinter, adam_init, adam_update
@@ -121,12 +120,9 @@ def _from_u(u: dict) -> dict:
 def _member(u, theta, key, system, loop, inputs, distribution, options, scheme, *,
             spec: mc.RunSpec, targets: Targets):
     loop = dataclasses.replace(loop, params=paths.assign(loop.params, _from_u(u)))
-    sys_i, loop_i = mc._apply(system, loop, distribution, theta, key, spec.t_end)
-    traj = closed_loop_run(sys_i, loop_i, inputs, dt=spec.dt, t_end=spec.t_end,
-                           output_interval=spec.output_interval, scheme=scheme,
-                           options=options, checkpoint=True, steady_passes=spec.steady_passes)
-    meas, _ = mc._measures(traj, spec)
-    meas["tracking_cost"] = tracking_objective(traj, targets, spec.t_from)
+    spec = dataclasses.replace(spec, extra=TrackingCost(targets, spec.t_from))
+    meas, _ = mc.run_scenario(system, loop, inputs, distribution, theta, key, spec,
+                              options=options, scheme=scheme, checkpoint=True)
     return meas
 
 
@@ -353,7 +349,6 @@ def run_robust_cli(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 
     """
     import sys
 
-    from towjax.cli import _jsonable, _write_csv
 
     if isinstance(cfg_or_scenario, Scenario):
         scenario = cfg_or_scenario
@@ -382,12 +377,12 @@ def run_robust_cli(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 
                "gains_before_raw": res.before, "gains_after_raw": res.after,
                "loss_history": res.loss_history, "grad_norm_history": res.grad_norm_history,
                "skipped_iterations": res.skipped, "wall_s": res.wall_s}
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
-    _write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
-    _write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
-    from towjax.plotting import _pyplot, plot_metric_histograms, save_figure
+    write_json(out / "summary.json", summary)
+    write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
+    write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
+    from towjax.plotting import plot_metric_histograms, pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
     ax.plot(np.arange(len(res.loss_history)), res.loss_history, "o-", ms=3)
     ax.set_xlabel("iteration (fresh batch each)")

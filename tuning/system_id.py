@@ -124,7 +124,7 @@ def demo(out: Path | None = None, *, perturbation: dict | None = None, seed: int
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.system_id",
                                  description="Recover Cdn and displaced volume from noisy "
-                                 "synthetic measurements (issue #5, demonstration 3).")
+                                 "synthetic measurements (docs/design-studies.md).")
     ap.add_argument("--out", metavar="DIR", default=None)
     ap.add_argument("--segments", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
