@@ -282,3 +282,21 @@ def test_csv_files_read_back_exactly(tmp_path):
     z = np.full((19, 19), 62.0 / 11.0) * np.linspace(-1.0, 1.0, 19)[:, None]
     rows = control_surface_csv(z).strip().splitlines()[1:]
     np.testing.assert_array_equal(np.array([[float(v) for v in r.split(",")[1:]] for r in rows]), z)
+
+
+def test_interrupted_before_any_output_leaves_no_directory(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during the steady solve (here: raised by it): exit 130, and the output
+    directory the command created is gone again (it would hold nothing)."""
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tj, "steady_state", ctrl_c)
+    out = tmp_path / "new" / "out"
+    assert main(["run", str(SPHERE), "--out", str(out)]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert not out.exists()
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    assert main(["run", str(SPHERE), "--out", str(kept)]) == 130
+    assert kept.is_dir()  # a directory that was there before stays

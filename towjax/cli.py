@@ -349,12 +349,18 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Output directories this command created (see :func:`main`).
+_CREATED: list[Path] = []
+
+
 def _output_dir(path: str | Path, option: str = "--out") -> Path:
     """The output directory ``path``, created now, before any computation (a path that
     is a file, or cannot be created or written, is a command-line error: exit 2)."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise ConfigError(option, str(path), "exists and is not a directory")
+    if not out.exists():
+        _CREATED.append(out)  # removed again if the command ends with nothing in it
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -780,7 +786,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return args.func(args)
+        return _run_command(args)
     except (ConfigError, FileNotFoundError) as exc:
         _error(exc)
         return 2
@@ -790,6 +796,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         sys.stderr.write(f"\n{PROG}: interrupted" + (f" ({exc})" if str(exc) else "") + "\n")
         return 130
+
+
+def _run_command(args: argparse.Namespace) -> int:
+    """The command; a command that stops before it wrote anything (an error, Ctrl-C)
+    leaves no empty output directory of its own behind."""
+    _CREATED.clear()
+    try:
+        return args.func(args)
+    except BaseException:
+        for out in reversed(_CREATED):
+            if out.is_dir() and not any(out.iterdir()):
+                out.rmdir()
+        raise
+    finally:
+        _CREATED.clear()
 
 
 def _error(exc: BaseException) -> None:
