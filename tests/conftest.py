@@ -7,6 +7,16 @@ from pathlib import Path
 # share compiled programs, and a clean clone (CI) still starts cold.
 os.environ.setdefault("TOWJAX_CACHE_DIR",
                       str(Path(__file__).resolve().parents[1] / ".cache" / "towjax-tests"))
+# The tests are compile-bound (small grids, short runs): XLA's backend without its
+# LLVM optimisation passes compiles in about half the time (a closed-loop run 26 -> 12
+# s, the gradient check 163 -> 85 s) and runs the small programs 2-5x slower; results
+# agree to rounding (test_xla_setup.py checks a closed loop against the default level).
+# TOWJAX_TEST_OPT_LEVEL=default keeps XLA's default; subprocesses inherit the choice.
+if os.environ.get("TOWJAX_TEST_OPT_LEVEL", "0") != "default":
+    _flag = "--xla_backend_optimization_level"
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_flag}="
+                                   + os.environ.get("TOWJAX_TEST_OPT_LEVEL", "0")).strip()
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -121,9 +121,11 @@ def test_compare_cache_and_vehicle_use(paper_bem, tmp_path):
     np.testing.assert_allclose(np.asarray(v2.added_mass_matrix(Water())), A)
 
 
-def test_main_writes_cache(tmp_path, capsys):
+def test_bem_command_writes_cache(tmp_path, capsys):
+    from towjax.cli import main
+
     path = tmp_path / "paper.npz"
-    assert bem.main(["--out", str(path), "--resolution", "8"]) == 0
+    assert main(["bem", "--out", str(path), "--resolution", "8"]) == 0
     assert "M_heave" in capsys.readouterr().out
     assert bem.load_added_mass(path).shape == (6, 6)
 

@@ -486,3 +486,23 @@ def test_the_import_graph_has_no_circles():
     for m in sorted(graph):
         if m not in state:
             visit(m, [])
+
+
+def test_no_module_imports_another_modules_private_names():
+    """``from towjax.x import _name`` (or tuning's) only for private modules (``_xla``,
+    ``_cache``): a name another module needs is public (docs/architecture.md)."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1]
+    modules = {".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+               for package in ("towjax", "tuning") for p in (root / package).rglob("*.py")}
+    found = []
+    for package in ("towjax", "tuning"):
+        for path in (root / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if (isinstance(node, ast.ImportFrom) and node.module and not node.level
+                        and node.module.split(".")[0] in ("towjax", "tuning")):
+                    found += [f"{path.relative_to(root)}:{node.lineno} {node.module}.{a.name}"
+                              for a in node.names if a.name.startswith("_")
+                              and f"{node.module}.{a.name}" not in modules]
+    assert not found, found

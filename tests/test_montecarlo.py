@@ -25,8 +25,9 @@ import numpy as np
 import pytest
 
 from towjax import montecarlo as mc
+from towjax import paths
 from towjax.cli import main
-from towjax.config import load_config
+from towjax.config import distribution_for_config, load_config
 from towjax.errors import ConfigError
 
 N_SCEN = 3
@@ -80,10 +81,10 @@ SUBPROCESS = textwrap.dedent("""
     import jax
     import towjax
     from towjax import montecarlo as mc
-    from towjax.config import load_config
+    from towjax.config import distribution_for_config, load_config
     cfg = load_config(sys.argv[1])
     samples = dict(np.load(sys.argv[2]))
-    dist = mc.distribution_for_config(cfg)[0]
+    dist = distribution_for_config(cfg)[0]
     res = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, distribution=dist,
                         samples=samples, dt=0.1, t_end=20.0, t_from=0.0, seabed_depth=300.0,
                         limit=float(np.radians(25.0)), chunk=2, series=True)
@@ -109,7 +110,7 @@ def cfg(files):
 
 @pytest.fixture(scope="module")
 def setup(cfg):
-    dist, passes, _ = mc.distribution_for_config(cfg)
+    dist, passes, _ = distribution_for_config(cfg)
     thetas, _ = mc.draw(dist, 0, N_SCEN)
     speed = thetas["current.mean_speed_m_s"].copy()
     direction = thetas["current.mean_direction_rad"].copy()
@@ -122,13 +123,20 @@ def setup(cfg):
     return dist, samples, kw
 
 
+def _flags_without_device_count() -> str:
+    """This process's XLA_FLAGS (the tests' optimisation level, conftest.py) without the
+    device count towjax chose, so that TOWJAX_CPU_DEVICES chooses it in a subprocess."""
+    return " ".join(f for f in os.environ.get("XLA_FLAGS", "").split()
+                    if "xla_force_host_platform_device_count" not in f)
+
+
 @pytest.fixture(scope="module")
 def sharded_proc(files, setup):
     """The sharded run in a subprocess with two host devices, started early."""
     np.savez(files / "samples.npz", **setup[1])
     # This process has one CPU device per core (towjax._xla): the subprocess gets the
     # other case, so one of the two runs is sharded over two devices and one is not.
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env = {**os.environ, "XLA_FLAGS": _flags_without_device_count()}
     env["TOWJAX_CPU_DEVICES"] = "1" if len(jax.devices()) > 1 else "2"
     proc = subprocess.Popen([sys.executable, "-c", SUBPROCESS, str(files / "tiny.toml"),
                              str(files / "samples.npz"), str(files / "sharded.npz")],
@@ -220,16 +228,16 @@ def test_summary_statistics_match_numpy(batch):
 
 
 def test_default_distribution_and_paths(cfg):
-    dist, passes, what = mc.distribution_for_config(cfg)
+    dist, passes, what = distribution_for_config(cfg)
     assert passes == 1 and "default" in what
     th, _ = mc.draw(dist, 3, 64)
     assert np.all((th["current.mean_speed_m_s"] >= 0) & (th["current.mean_speed_m_s"] <= 0.5))
     assert np.all(np.abs(th["current.mean_direction_rad"]) <= math.pi)
     bad = mc.ScenarioDistribution(parameters={"system.terminal.no_such": mc.Uniform(0, 1)})
-    with pytest.raises(ConfigError, match="no numeric field"):
+    with pytest.raises(ConfigError, match="has no field 'no_such'"):
         mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=1, distribution=bad, t_end=1.0)
-    tree = mc._set({"system": cfg.system, "loop": cfg.loop},
-                   mc._parse("system.terminal.cg[0]"), 0.3, "cg")
+    tree = paths.assign({"system": cfg.system, "loop": cfg.loop},
+                        {"system.terminal.cg[0]": 0.3})
     assert float(tree["system"].terminal.cg[0]) == 0.3
     assert float(tree["system"].terminal.cg[2]) == float(cfg.system.terminal.cg[2])
 
@@ -295,7 +303,7 @@ def test_two_processes_on_one_host_give_the_one_process_result(files, setup, bat
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         address = f"127.0.0.1:{s.getsockname()[1]}"
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env = {**os.environ, "XLA_FLAGS": _flags_without_device_count()}
     env["TOWJAX_CPU_DEVICES"] = "1"  # one device per process: two in all
     procs = [subprocess.Popen([sys.executable, "-c", MULTIHOST, str(files / "tiny.toml"),
                                str(files / "samples.npz"), str(files / f"host{i}.npz"),

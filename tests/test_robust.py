@@ -3,7 +3,7 @@
 The paper vehicle on N = 8 segments, 20 s with the smooth controller on from t = 0,
 batches of three scenarios. Two compiled programs (the batch objective with its
 gradient, and the forward Monte Carlo of the held-out set) serve every call: the
-fixed-batch descent, the stochastic run through :func:`tuning.robust.run_robust_cli`
+fixed-batch descent, the stochastic run through :func:`towjax.cli.tune.write_robust`
 and the held-out evaluations. Compiling them takes about 150 s of CPU here, so those
 checks are marked ``slow`` (``pytest -m slow``).
 """
@@ -96,11 +96,13 @@ def test_heldout_before_and_after(fixed_batch):
 
 
 @pytest.mark.slow  # two compilations, ~150 s of CPU
-def test_run_robust_cli_writes_outputs(tmp_path, capsys):
+def test_write_robust_writes_outputs(tmp_path, capsys):
     """Fresh samples every iteration (the method), outputs for ``towjax tune --robust``."""
+    from towjax.cli.tune import write_robust
+
     out = tmp_path / "robust"
-    assert robust.run_robust_cli(_scenario(), out, n_train=3, n_heldout=3, iterations=2,
-                                 learning_rate=0.1, progress=False) == 0
+    assert write_robust(_scenario(), out, n_train=3, n_heldout=3, iterations=2,
+                        learning_rate=0.1, progress=False) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert {"before", "after", "gains_before", "gains_after", "loss_history"} <= set(summary)
     assert summary["settings"]["resample"] is True and len(summary["loss_history"]) == 2

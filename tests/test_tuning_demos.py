@@ -48,9 +48,9 @@ def test_paths_shape_mismatch():
 
 def test_dump_toml_round_trip(tmp_path):
     data = read_toml("examples/paper.toml")
-    from tuning.cli_tune import _fin_tables
+    from towjax.config import fin_tables
 
-    fins = _fin_tables(presets.paper_vehicle())
+    fins = fin_tables(presets.paper_vehicle())
     fins[0]["chord"] = 0.6
     data["body"]["fin"] = fins
     text = dump_toml(data)

@@ -66,3 +66,45 @@ def test_import_starts_no_backend_so_distributed_can_follow():
                        timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
     assert p.stdout.split() == ["1", "1"]
+
+
+COMPARE = """
+import dataclasses, sys
+import numpy as np
+from towjax import presets
+from towjax.closed_loop import ControlLoop, SineDepthCommand
+from towjax.trajectory import closed_loop_run
+
+params = presets.paper_controller()  # the paper-exact fuzzy controller
+loop = ControlLoop(params, SineDepthCommand(h0=252.0, amplitude=1.0, period=8.0, start=0.0,
+                                            pitch=0.01), 0.0)
+traj = closed_loop_run(presets.paper(4), loop, presets.paper_deflections(), dt=0.1, t_end=10.0,
+                       output_interval=0.5)
+np.savez(sys.argv[1], depth=traj.depth, pitch=traj.pitch, tension=traj.top_tension,
+         deflections=traj.step_deflections)
+"""
+
+
+@pytest.mark.slow  # two compilations of a closed loop, one at XLA's default level (~2 min)
+def test_the_tests_optimisation_level_gives_the_default_levels_results(tmp_path):
+    """The suite compiles without XLA's LLVM optimisation passes (tests/conftest.py):
+    a closed-loop run (exact fuzzy controller, vehicle, cable) compiled that way and
+    with XLA's default level agree to rounding."""
+    procs = {}
+    for level in ("0", "default"):
+        flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split()
+                         if "xla_backend_optimization_level" not in f)
+        if level != "default":
+            flags += f" --xla_backend_optimization_level={level}"
+        env = {**os.environ, "XLA_FLAGS": flags.strip(), "TOWJAX_CACHE_DIR": "off"}
+        procs[level] = subprocess.Popen([sys.executable, "-c", COMPARE, str(tmp_path / level)],
+                                        env=env, stderr=subprocess.PIPE, text=True)
+    for p in procs.values():
+        assert p.wait(timeout=600) == 0, p.stderr.read()[-2000:]
+    import numpy as np
+
+    a, b = (np.load(tmp_path / f"{level}.npz") for level in ("0", "default"))
+    for key in ("depth", "pitch", "tension", "deflections"):
+        scale = max(np.max(np.abs(b[key])), 1e-3)
+        np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-11 * scale, err_msg=key)
+    assert np.ptp(b["depth"]) > 1e-3  # the controller moved the vehicle

@@ -17,7 +17,7 @@ from towjax import _cache  # noqa: E402
 #: Where compiled programs are kept between runs (None: off); see ``towjax._cache``.
 compilation_cache_dir = _cache.enable()
 
-from towjax import montecarlo, presets  # noqa: E402  (towjax.montecarlo(...) is callable)
+from towjax import montecarlo, presets  # noqa: E402
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
 from towjax.currents import (  # noqa: E402
@@ -37,11 +37,12 @@ from towjax.errors import (  # noqa: E402
     SlackCableError,
     TowjaxError,
 )
+from towjax.montecarlo import montecarlo as run_montecarlo  # noqa: E402
 from towjax.schedules import Schedule  # noqa: E402
 from towjax.schemes import BoxScheme, GeneralizedAlpha  # noqa: E402
 from towjax.ship import Heave, HeavingShip, ShipMotion, WaypointPath  # noqa: E402
 from towjax.simulation import Results, simulate  # noqa: E402
-from towjax.steady import SteadyState, steady_state, steady_state_traced  # noqa: E402
+from towjax.steady import SteadyState, steady_state  # noqa: E402
 from towjax.system import TowSystem, Water  # noqa: E402
 from towjax.terminals import Anchor, PointBody  # noqa: E402
 from towjax.trajectory import Trajectory, check_trajectory, closed_loop_run  # noqa: E402
@@ -61,7 +62,6 @@ __all__ = [
     "WaypointPath",
     "check_trajectory",
     "closed_loop_run",
-    "steady_state_traced",
     "Anchor",
     "BoxScheme",
     "Cable",
@@ -69,6 +69,7 @@ __all__ = [
     "Schedule",
     "Vehicle",
     "montecarlo",
+    "run_montecarlo",
     "presets",
     "ConfigError",
     "ConvergenceError",

@@ -57,7 +57,6 @@ Units of the 6x6 matrix: kg (translation block), kg m (coupling), kg m^2 (rotati
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import logging
@@ -630,34 +629,23 @@ def format_comparison(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m towjax.bem [--out FILE] [--resolution N]``: the BEM vs strip-theory
-    table for :func:`towjax.presets.paper_vehicle` (sea water), and the cache file."""
+def paper_vehicle_table(path: str | Path, resolution: int = DEFAULT_RESOLUTION) -> str:
+    """The BEM added mass of :func:`towjax.presets.paper_vehicle` (sea water, 1025 kg/m^3),
+    cached to ``path`` (:func:`cache_added_mass`); returns the comparison with strip theory
+    as text (:func:`format_comparison`) under a line naming the mesh and the solve times
+    (``towjax bem``)."""
     from towjax.presets import paper_vehicle
 
-    parser = argparse.ArgumentParser(prog="python -m towjax.bem", description=main.__doc__)
-    parser.add_argument("--out", default="paper_vehicle_added_mass.npz",
-                        help="cache file to write (.npz; default: %(default)s)")
-    parser.add_argument("--resolution", type=int, default=DEFAULT_RESOLUTION,
-                        help="panels around the hull circumference (default: %(default)s)")
-    args = parser.parse_args(argv)
     vehicle, water = paper_vehicle(), Water(1025.0, 9.81)
     cpt = _capytaine()
     t0 = time.perf_counter()
-    body = mesh_vehicle(vehicle, args.resolution)
+    body = mesh_vehicle(vehicle, resolution)
     t1 = time.perf_counter()
-    A = _body_added_mass_towjax(body, float(water.density))
+    matrix = _body_added_mass_towjax(body, float(water.density))
     t2 = time.perf_counter()
-    result = compare_with_strip_theory(vehicle, water, args.resolution, bem=A)
-    print(f"paper vehicle, Capytaine {cpt.__version__}, resolution {args.resolution} "
-          f"({body.mesh.nb_faces} panels; mesh {t1 - t0:.1f} s, solve {t2 - t1:.1f} s), "
-          f"rho = {water.density} kg/m^3, unbounded fluid")
-    print(format_comparison(result))
-    cache_added_mass(vehicle, args.out, float(water.density), args.resolution, A,
+    result = compare_with_strip_theory(vehicle, water, resolution, bem=matrix)
+    cache_added_mass(vehicle, path, float(water.density), resolution, matrix,
                      body.mesh.nb_faces)
-    print(f"written {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return (f"paper vehicle, Capytaine {cpt.__version__}, resolution {resolution} "
+            f"({body.mesh.nb_faces} panels; mesh {t1 - t0:.1f} s, solve {t2 - t1:.1f} s), "
+            f"rho = {water.density} kg/m^3, unbounded fluid\n" + format_comparison(result))

@@ -12,12 +12,9 @@ from JAX (:func:`towjax.trim.solve_steady_targets`):
   the middle 50 % of the 2.5 m hull; a towed body's CG sits forward, near the
   tow point and the main wing, at x = +0.5 m).
 
-Run ``python -m towjax.calibration`` to recompute the values stored in
+Run ``towjax calibrate`` to recompute the values stored in
 :data:`towjax.presets.CALIBRATED`.
 """
-
-import json
-import sys
 
 import jax.numpy as jnp
 
@@ -55,15 +52,3 @@ def calibrate_paper_preset(n_segments: int = 100, volume_guess: float = 0.2) -> 
                   pitch_deg=float(jnp.degrees(out[1])), n_segments=n_segments)
     result["in_range"] = all(lo <= result[k] <= hi for k, (lo, hi) in RANGES.items())
     return result
-
-
-def main() -> None:
-    res = calibrate_paper_preset()
-    print(json.dumps(res, indent=2))
-    if not res["in_range"]:
-        print("calibrated values outside the plausible ranges", RANGES, file=sys.stderr)
-        sys.exit(1)
-
-
-if __name__ == "__main__":
-    main()

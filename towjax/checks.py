@@ -200,6 +200,25 @@ def check_symmetric(field: str, value: Any, *, positive_definite: bool = False) 
                               f"eigenvalue {eig[0]:.4g})")
 
 
+def atleast_1d(value: Any) -> Any:
+    """``value`` as a NumPy array with at least one dimension (tracers untouched)."""
+    return value if is_traced(value) else np.atleast_1d(np.asarray(value))
+
+
+def check_finite_leaves(tree: Any, prefix: str) -> None:
+    """Every numeric leaf of the PyTree ``tree`` finite (tracers and strings skipped);
+    a ConfigError names the leaf by its path (``prefix.field[i]``)."""
+    for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+        if is_traced(leaf) or isinstance(leaf, str):
+            continue
+        arr = np.asarray(leaf)
+        if arr.dtype.kind in "iuf" and not np.all(np.isfinite(arr)):
+            name = prefix + "".join(
+                f".{k.name}" if hasattr(k, "name") else f"[{getattr(k, 'idx', k)}]"
+                for k in path)
+            raise ConfigError(name, as_plain(arr), "every entry must be a finite number")
+
+
 def as_plain(arr: np.ndarray) -> Any:
     """Array as nested Python lists (readable in error messages)."""
     return np.asarray(arr).tolist()

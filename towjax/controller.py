@@ -42,7 +42,8 @@ Output forms: ``"positional"`` delta = delta_trim + K_U z (K_U in rad per grade)
 limit delta_min <= delta <= delta_max and a rate limit |delta_i - delta_{i-1}| <=
 rate_limit dt (defaults +-25 deg and 10 deg/s).
 
-The step interface, shared by :class:`FuzzyParams` and :class:`PIDParams`::
+Both are :class:`AbstractController` subclasses (their control law in
+``raw_deflection``, their checks in ``check``); the step interface they share::
 
     state = init_state(params, delta_trim, measurement)
     state, deflections = step(params, state, t, dt, command, measurement)
@@ -54,6 +55,7 @@ in rad. Everything is pure JAX and traceable inside ``lax.scan``; validation
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -120,6 +122,58 @@ def table_consequents(table: str) -> np.ndarray:
 # --------------------------------------------------------------------------- parameters
 
 
+class AbstractController(abc.ABC):
+    """A depth and attitude controller of the two movable surfaces (main wing, tail):
+    a frozen dataclass registered as a PyTree, its parameters the leaves.
+
+    Subclasses hold ``delta_min``, ``delta_max`` ((2,) deflection limits, rad),
+    ``rate_limit`` ((2,) rad/s) and the static ``limit_smoothing`` (rad; 0 for hard
+    limits), and provide :meth:`raw_deflection` (the control law before the limits)
+    and :meth:`check`; :func:`step` applies the limits and carries the state.
+    """
+
+    @abc.abstractmethod
+    def raw_deflection(self, state: ControllerState, error: Array, d_error: Array,
+                       dt: Array) -> tuple[Array, Array]:
+        """(deflections before the limits (2,) rad, new integral (2,)) for the error
+        E = command - measurement (2,) (m, rad) and its rate dE (2,) (m/s, rad/s)."""
+
+    @abc.abstractmethod
+    def check(self) -> None:
+        """ConfigError naming the first invalid parameter (``controller.<key>``); call
+        it on concrete parameters at a Python entry point."""
+
+    def limit(self, delta: Array, prev: Array, dt: Array) -> Array:
+        """Deflection limit, then rate limit: with prev inside the limits the result
+        lies between prev and the limited target, so both limits hold (also for soft
+        limits)."""
+        step_max = self.rate_limit * dt
+        ls = self.limit_smoothing
+        if ls > 0:
+            delta = _sclip(delta, self.delta_min, self.delta_max, ls)
+            return _sclip(delta, prev - step_max, prev + step_max, ls)
+        delta = jnp.clip(delta, self.delta_min, self.delta_max)
+        return jnp.clip(delta, prev - step_max, prev + step_max)
+
+    def check_limits(self) -> None:
+        """The deflection and rate limits (shared by every controller)."""
+        lo, hi = np.asarray(self.delta_min), np.asarray(self.delta_max)
+        _check("controller.delta_min", lo, lo.shape == (2,) and bool(np.all(np.isfinite(lo))),
+               "two finite deflection limits, rad")
+        _check("controller.delta_max", hi, hi.shape == (2,) and bool(np.all(np.isfinite(hi))),
+               "two finite deflection limits, rad")
+        if not np.all(lo < hi):
+            raise ConfigError("controller.delta_min/delta_max", (lo.tolist(), hi.tolist()),
+                              "delta_min < delta_max for both surfaces")
+        rate = np.asarray(self.rate_limit)
+        _check("controller.rate_limit", rate, rate.shape == (2,) and bool(np.all(rate > 0)),
+               "two positive rate limits, rad/s")
+        _check("controller.limit_smoothing", self.limit_smoothing,
+               self.limit_smoothing >= 0 and math.isfinite(self.limit_smoothing),
+               "a number >= 0 (rad; 0 = hard limits)")
+
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class FuzzyLoop:
@@ -146,7 +200,7 @@ class FuzzyLoop:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class FuzzyParams:
+class FuzzyParams(AbstractController):
     """All parameters of the two-loop fuzzy controller (one PyTree for ``jax.grad``).
 
     Attributes:
@@ -173,10 +227,55 @@ class FuzzyParams:
     output_form: str = dataclasses.field(default="positional", metadata=dict(static=True))
     limit_smoothing: float = dataclasses.field(default=0.0, metadata=dict(static=True))
 
+    def raw_deflection(self, state: ControllerState, error: Array, d_error: Array,
+                       dt: Array) -> tuple[Array, Array]:
+        """The fuzzy law per loop: z from the scaled inputs (K_E E, K_D dE), then
+        delta_trim + K_U z (positional) or delta(i-1) + K_U z dt (incremental)."""
+        loops = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), self.depth, self.pitch)
+        z = jax.vmap(lambda lp, e, de: fuzzy_z(lp, lp.K_E * e, lp.K_D * de, self.mode,
+                                               self.smoothing))(loops, error, d_error)
+        if self.output_form == "positional":
+            return state.delta_trim + loops.K_U * z, state.integral
+        if self.output_form == "incremental":
+            return state.prev_deflection + loops.K_U * z * dt, state.integral
+        raise ConfigError("controller.output_form", self.output_form,
+                          f"one of {', '.join(OUTPUT_FORMS)}")
+
+    def check(self) -> None:
+        """Names (mode, table, output_form), gains (K_E, K_U > 0, K_D >= 0), sets
+        ((2, 7) centres, positive widths, (7, 7) consequents, positive out_width), the
+        smooth mode's temperature and the limits."""
+        _check_name("controller.mode", self.mode, MODES)
+        _check_name("controller.table", self.table, TABLES)
+        _check_name("controller.output_form", self.output_form, OUTPUT_FORMS)
+        for loop_name in ("depth", "pitch"):
+            loop = getattr(self, loop_name)
+            f = f"controller.{loop_name}"
+            for name, strict in (("K_E", True), ("K_D", False), ("K_U", True)):
+                g = np.asarray(getattr(loop, name))
+                ok = g.shape == () and bool(np.isfinite(g)) and (g > 0 if strict else g >= 0)
+                _check(f"{f}.{name}", g, ok, "a finite gain > 0" if strict else
+                       "a finite gain >= 0")
+            c, w = np.asarray(loop.centres), np.asarray(loop.widths)
+            _check(f"{f}.centres", c, c.shape == (2, 7) and bool(np.all(np.isfinite(c))),
+                   "a (2, 7) array of finite set centres, grades")
+            _check(f"{f}.widths", w, w.shape == (2, 7) and bool(np.all(w > 0)),
+                   "a (2, 7) array of positive half-widths, grades")
+            q = np.asarray(loop.consequents)
+            _check(f"{f}.consequents", q, q.shape == (7, 7) and bool(np.all(np.isfinite(q))),
+                   "a (7, 7) array of finite output-set centres, grades")
+            ow = np.asarray(loop.out_width)
+            _check(f"{f}.out_width", ow, ow.shape == () and bool(ow > 0),
+                   "a positive half-width, grades")
+        sm = np.asarray(self.smoothing)
+        _check("controller.smoothing", sm, sm.shape == () and bool(np.isfinite(sm)) and
+               (bool(sm > 0) or self.mode == "exact"), "a finite temperature > 0, grades")
+        self.check_limits()
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class PIDParams:
+class PIDParams(AbstractController):
     """A PID baseline with the fuzzy controller's interface and sign convention.
 
     delta = delta_trim - (kp E + ki int E dt + kd dE), per loop, then the same rate and
@@ -200,6 +299,27 @@ class PIDParams:
     delta_max: Array
     rate_limit: Array
     limit_smoothing: float = dataclasses.field(default=0.0, metadata=dict(static=True))
+
+    def raw_deflection(self, state: ControllerState, error: Array, d_error: Array,
+                       dt: Array) -> tuple[Array, Array]:
+        """delta_trim - (kp E + ki int E dt + kd dE), the integral frozen while the
+        output is saturated in the direction it pushes (anti-windup)."""
+        new_integral = state.integral + error * dt
+        raw = state.delta_trim - (self.kp * error + self.ki * new_integral + self.kd * d_error)
+        pushes = -self.ki * error
+        saturated = ((raw > self.delta_max) & (pushes > 0)) | (
+            (raw < self.delta_min) & (pushes < 0))
+        integral = jnp.where(saturated, state.integral, new_integral)
+        raw = state.delta_trim - (self.kp * error + self.ki * integral + self.kd * d_error)
+        return raw, integral
+
+    def check(self) -> None:
+        """kp, ki, kd two finite gains >= 0 each (depth, pitch); the limits."""
+        for name in ("kp", "ki", "kd"):
+            g = np.asarray(getattr(self, name))
+            _check(f"controller.{name}", g, g.shape == (2,) and bool(np.all(g >= 0))
+                   and bool(np.all(np.isfinite(g))), "two finite gains >= 0 (depth, pitch)")
+        self.check_limits()
 
 
 @jax.tree_util.register_dataclass
@@ -242,6 +362,35 @@ def default_loop(table: str = "printed", K_E: float = 1.0, K_D: float = 1.0,
         consequents=_f64(table_consequents(table)),
         out_width=_f64(SET_HALF_WIDTH),
     )
+
+
+#: The gains' units in configurations and presets (``[controller] depth_gains``,
+#: ``pitch_gains``): depth K_E grades/m, K_D grades/(m/s), K_U deg/grade; pitch K_E
+#: grades/deg, K_D grades/(deg/s), K_U deg/grade. :class:`FuzzyLoop` holds them per m
+#: and per rad, and K_U in rad/grade; :func:`gains_from_config_units` and
+#: :func:`gains_to_config_units` are the one conversion between the two.
+CONFIG_GAIN_UNITS = {"depth": ("grades/m", "grades/(m/s)", "deg/grade"),
+                     "pitch": ("grades/deg", "grades/(deg/s)", "deg/grade")}
+
+
+def gains_from_config_units(depth: Sequence[float], pitch: Sequence[float]
+                            ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``(depth_gains, pitch_gains)`` for :func:`fuzzy_params` (K_E, K_D per m or per
+    rad, K_U rad/grade) from (K_E, K_D, K_U) in :data:`CONFIG_GAIN_UNITS`."""
+    per_rad = 1.0 / math.radians(1.0)
+    (dke, dkd, dku), (pke, pkd, pku) = depth, pitch
+    return ((float(dke), float(dkd), math.radians(dku)),
+            (float(pke) * per_rad, float(pkd) * per_rad, math.radians(pku)))
+
+
+def gains_to_config_units(depth: Sequence[float], pitch: Sequence[float]
+                          ) -> tuple[list[float], list[float]]:
+    """The inverse of :func:`gains_from_config_units`: (K_E, K_D, K_U) of each loop in
+    :data:`CONFIG_GAIN_UNITS` from :class:`FuzzyLoop`'s units."""
+    per_deg = math.radians(1.0)
+    (dke, dkd, dku), (pke, pkd, pku) = depth, pitch
+    return ([float(dke), float(dkd), math.degrees(dku)],
+            [float(pke) * per_deg, float(pkd) * per_deg, math.degrees(pku)])
 
 
 def fuzzy_params(
@@ -337,64 +486,17 @@ def _plain(value: object) -> object:
     return a.item() if a.size == 1 else a.tolist()
 
 
-def _check_limits(params: FuzzyParams | PIDParams) -> None:
-    lo, hi = np.asarray(params.delta_min), np.asarray(params.delta_max)
-    _check("controller.delta_min", lo, lo.shape == (2,) and bool(np.all(np.isfinite(lo))),
-           "two finite deflection limits, rad")
-    _check("controller.delta_max", hi, hi.shape == (2,) and bool(np.all(np.isfinite(hi))),
-           "two finite deflection limits, rad")
-    if not np.all(lo < hi):
-        raise ConfigError("controller.delta_min/delta_max", (lo.tolist(), hi.tolist()),
-                          "delta_min < delta_max for both surfaces")
-    rate = np.asarray(params.rate_limit)
-    _check("controller.rate_limit", rate, rate.shape == (2,) and bool(np.all(rate > 0)),
-           "two positive rate limits, rad/s")
-    _check("controller.limit_smoothing", params.limit_smoothing,
-           params.limit_smoothing >= 0 and math.isfinite(params.limit_smoothing),
-           "a number >= 0 (rad; 0 = hard limits)")
-
-
-def validate_params(params: FuzzyParams | PIDParams) -> None:
-    """Check a parameter PyTree at a Python entry point (not inside traced code).
+def validate_params(params: AbstractController) -> None:
+    """Check a controller's parameters at a Python entry point (not inside traced code):
+    its own :meth:`~AbstractController.check`.
 
     Raises:
         ConfigError: naming the offending field.
     """
-    if isinstance(params, PIDParams):
-        for name in ("kp", "ki", "kd"):
-            g = np.asarray(getattr(params, name))
-            _check(f"controller.{name}", g, g.shape == (2,) and bool(np.all(g >= 0))
-                   and bool(np.all(np.isfinite(g))), "two finite gains >= 0 (depth, pitch)")
-        _check_limits(params)
-        return
-    if not isinstance(params, FuzzyParams):
-        raise ConfigError("controller", type(params).__name__, "FuzzyParams or PIDParams")
-    _check_name("controller.mode", params.mode, MODES)
-    _check_name("controller.table", params.table, TABLES)
-    _check_name("controller.output_form", params.output_form, OUTPUT_FORMS)
-    for loop_name in ("depth", "pitch"):
-        loop = getattr(params, loop_name)
-        f = f"controller.{loop_name}"
-        for name, strict in (("K_E", True), ("K_D", False), ("K_U", True)):
-            g = np.asarray(getattr(loop, name))
-            ok = g.shape == () and bool(np.isfinite(g)) and (g > 0 if strict else g >= 0)
-            _check(f"{f}.{name}", g, ok, "a finite gain > 0" if strict else
-                   "a finite gain >= 0")
-        c, w = np.asarray(loop.centres), np.asarray(loop.widths)
-        _check(f"{f}.centres", c, c.shape == (2, 7) and bool(np.all(np.isfinite(c))),
-               "a (2, 7) array of finite set centres, grades")
-        _check(f"{f}.widths", w, w.shape == (2, 7) and bool(np.all(w > 0)),
-               "a (2, 7) array of positive half-widths, grades")
-        q = np.asarray(loop.consequents)
-        _check(f"{f}.consequents", q, q.shape == (7, 7) and bool(np.all(np.isfinite(q))),
-               "a (7, 7) array of finite output-set centres, grades")
-        ow = np.asarray(loop.out_width)
-        _check(f"{f}.out_width", ow, ow.shape == () and bool(ow > 0),
-               "a positive half-width, grades")
-    sm = np.asarray(params.smoothing)
-    _check("controller.smoothing", sm, sm.shape == () and bool(np.isfinite(sm)) and
-           (bool(sm > 0) or params.mode == "exact"), "a finite temperature > 0, grades")
-    _check_limits(params)
+    if not isinstance(params, AbstractController):
+        raise ConfigError("controller", type(params).__name__,
+                          "a controller (FuzzyParams, PIDParams: an AbstractController)")
+    params.check()
 
 
 # --------------------------------------------------------------------------- inference
@@ -486,7 +588,7 @@ def surface(table: str = "printed", mode: str = "exact",
 # --------------------------------------------------------------------------- step interface
 
 
-def init_state(params: FuzzyParams | PIDParams, delta_trim: Array,
+def init_state(params: AbstractController, delta_trim: Array,
                measurement: Array) -> ControllerState:
     """The controller state at switch-on.
 
@@ -504,19 +606,7 @@ def init_state(params: FuzzyParams | PIDParams, delta_trim: Array,
                            started=jnp.asarray(0.0, jnp.float64))
 
 
-def _limit(params: FuzzyParams | PIDParams, delta: Array, prev: Array, dt: Array) -> Array:
-    """Deflection limit, then rate limit: with prev inside the limits the result lies
-    between prev and the limited target, so both limits hold (also for soft limits)."""
-    step_max = params.rate_limit * dt
-    ls = params.limit_smoothing
-    if ls > 0:
-        delta = _sclip(delta, params.delta_min, params.delta_max, ls)
-        return _sclip(delta, prev - step_max, prev + step_max, ls)
-    delta = jnp.clip(delta, params.delta_min, params.delta_max)
-    return jnp.clip(delta, prev - step_max, prev + step_max)
-
-
-def step(params: FuzzyParams | PIDParams, state: ControllerState, t: Array, dt: Array,
+def step(params: AbstractController, state: ControllerState, t: Array, dt: Array,
          command: Array, measurement: Array) -> tuple[ControllerState, Array]:
     """One control update.
 
@@ -538,35 +628,8 @@ def step(params: FuzzyParams | PIDParams, state: ControllerState, t: Array, dt: 
     de_regular = (error - state.prev_error) / dt
     de_first = -(measurement - state.prev_measurement) / dt
     d_error = jnp.where(state.started > 0.5, de_regular, de_first)
-    prev = state.prev_deflection
-    integral = state.integral
-    if isinstance(params, FuzzyParams):
-        loops = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), params.depth,
-                                       params.pitch)
-        z = jax.vmap(lambda lp, e, de: fuzzy_z(lp, lp.K_E * e, lp.K_D * de, params.mode,
-                                               params.smoothing))(loops, error, d_error)
-        k_u = loops.K_U
-        if params.output_form == "positional":
-            raw = state.delta_trim + k_u * z
-        elif params.output_form == "incremental":
-            raw = prev + k_u * z * dt
-        else:
-            raise ConfigError("controller.output_form", params.output_form,
-                              f"one of {', '.join(OUTPUT_FORMS)}")
-    elif isinstance(params, PIDParams):
-        new_integral = integral + error * dt
-        raw = state.delta_trim - (params.kp * error + params.ki * new_integral
-                                  + params.kd * d_error)
-        # Anti-windup: freeze the integral while saturated in the direction it pushes.
-        pushes = -params.ki * error
-        saturated = ((raw > params.delta_max) & (pushes > 0)) | (
-            (raw < params.delta_min) & (pushes < 0))
-        integral = jnp.where(saturated, integral, new_integral)
-        raw = state.delta_trim - (params.kp * error + params.ki * integral
-                                  + params.kd * d_error)
-    else:
-        raise ConfigError("controller", type(params).__name__, "FuzzyParams or PIDParams")
-    delta = _limit(params, raw, prev, dt)
+    raw, integral = params.raw_deflection(state, error, d_error, dt)
+    delta = params.limit(raw, state.prev_deflection, dt)
     new_state = ControllerState(prev_error=error, prev_measurement=measurement,
                                 prev_deflection=delta, delta_trim=state.delta_trim,
                                 integral=integral, started=jnp.ones_like(state.started))

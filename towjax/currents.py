@@ -1,9 +1,9 @@
 """Current models: water velocity U_c(X, t) in inertial components (m/s).
 
-Any PyTree with a method ``velocity(position, time) -> (3,) array`` can be used as a
-current; towjax evaluates it at the node positions of the previous time level
-(docs/model.md: boundary conditions and terminals), so depth-dependent currents keep
-the Jacobian banded.
+A current is an :class:`AbstractCurrent`: a PyTree with ``velocity(position, time) ->
+(3,) array`` and ``check(prefix)`` (its own ConfigErrors). towjax evaluates it at the
+node positions of the previous time level (docs/model.md: boundary conditions and
+terminals), so depth-dependent currents keep the Jacobian banded.
 
 Frames and units: inertial X (initial tow direction), Y (starboard), Z down, so the
 depth is z = position[2] (m, 0 at the surface); time in s; velocities in m/s. The
@@ -36,17 +36,30 @@ are not used, only its shape along its surface direction).
 docs/currents-and-manoeuvres.md has the equations, parameters and references.
 """
 
+import abc
 import dataclasses
 import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array, lax
 
-from towjax.checks import validate_gauss_markov
+from towjax.checks import (
+    as_plain,
+    as_scalar,
+    atleast_1d,
+    check_array,
+    check_finite_leaves,
+    check_number,
+    is_traced,
+    validate_gauss_markov,
+)
+from towjax.errors import ConfigError
 
 __all__ = [
+    "AbstractCurrent",
     "GaussMarkovCurrent",
     "LinearShearCurrent",
     "PowerLawCurrent",
@@ -59,6 +72,39 @@ __all__ = [
 ]
 
 
+class AbstractCurrent(abc.ABC):
+    """A current model: a frozen dataclass registered as a PyTree, with the water
+    velocity U_c(X, t) (inertial, m/s) and its own checks."""
+
+    @abc.abstractmethod
+    def velocity(self, position: Array, time: Array) -> Array:
+        """(3,) water velocity at ``position`` (3,) (inertial, m, Z down) and ``time`` (s)."""
+
+    def check(self, prefix: str = "current") -> None:
+        """ConfigError naming the first invalid value (``prefix.field``, the ``[current]``
+        keys); values that are JAX tracers are skipped. The default: every numeric
+        leaf finite."""
+        check_finite_leaves(self, prefix)
+
+
+def _check_current(current: Any, prefix: str) -> None:
+    if not isinstance(current, AbstractCurrent):
+        raise ConfigError(f"{prefix}.type", type(current).__name__,
+                          "must be a current model (a subclass of "
+                          "towjax.currents.AbstractCurrent)")
+    current.check(prefix)
+
+
+def _check_profile(profile: Any, prefix: str) -> None:
+    if profile is None:
+        return
+    if not isinstance(profile, DEPTH_PROFILES):
+        raise ConfigError(f"{prefix}.type", type(profile).__name__,
+                          "a depth profile must be a uniform, shear, power_law or table "
+                          "current")
+    profile.check(prefix)
+
+
 def _horizontal(uv: Array, position: Array) -> Array:
     """(2,) horizontal velocity -> (3,) with Z = 0, in the dtype of ``position``."""
     uv = jnp.asarray(uv, dtype=float)
@@ -67,7 +113,7 @@ def _horizontal(uv: Array, position: Array) -> Array:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class UniformCurrent:
+class UniformCurrent(AbstractCurrent):
     """The same current everywhere and at all times.
 
     Attributes:
@@ -81,10 +127,14 @@ class UniformCurrent:
         del time
         return jnp.broadcast_to(jnp.asarray(self.velocity_xyz, dtype=float), position.shape)
 
+    def check(self, prefix: str = "current") -> None:
+        """velocity (3,) finite (m/s)."""
+        check_array(f"{prefix}.velocity", self.velocity_xyz, shape=(3,))
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class LinearShearCurrent:
+class LinearShearCurrent(AbstractCurrent):
     """A current varying linearly with depth down to ``depth_limit``, constant below.
 
     U(z) = surface_velocity + shear * min(max(z, 0), depth_limit); above the surface
@@ -112,10 +162,21 @@ class LinearShearCurrent:
         del time
         return _horizontal(self.horizontal(position[2]), position)
 
+    def check(self, prefix: str = "current") -> None:
+        """surface_velocity, shear (2,) finite; depth_limit > 0 (m; inf allowed)."""
+        check_array(f"{prefix}.surface_velocity", self.surface_velocity, shape=(2,))
+        check_array(f"{prefix}.shear", self.shear, shape=(2,))
+        limit = self.depth_limit
+        if not is_traced(limit):
+            v = as_scalar(f"{prefix}.depth_limit", limit)
+            if math.isnan(v) or not v > 0.0:
+                raise ConfigError(f"{prefix}.depth_limit", limit,
+                                  "must be a number > 0 (m; inf for no limit)")
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class PowerLawCurrent:
+class PowerLawCurrent(AbstractCurrent):
     """A power-law (boundary-layer) profile over a seabed at depth H.
 
     U(z) = surface_velocity ((H - z) / H)^(1 / exponent) for 0 <= z < H; the surface
@@ -149,10 +210,16 @@ class PowerLawCurrent:
         del time
         return _horizontal(self.horizontal(position[2]), position)
 
+    def check(self, prefix: str = "current") -> None:
+        """surface_velocity (2,) finite; seabed_depth > 0 (m); exponent > 0."""
+        check_array(f"{prefix}.surface_velocity", self.surface_velocity, shape=(2,))
+        check_number(f"{prefix}.seabed_depth", self.seabed_depth, minimum=0.0, strict=True)
+        check_number(f"{prefix}.exponent", self.exponent, minimum=0.0, strict=True)
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class TabulatedCurrent:
+class TabulatedCurrent(AbstractCurrent):
     """A measured profile (e.g. an ADCP cast): velocities at given depths.
 
     Linear interpolation in depth between the points, constant (the end values)
@@ -178,6 +245,16 @@ class TabulatedCurrent:
         """Water velocity (m/s) at ``position`` (m); independent of ``time``."""
         del time
         return _horizontal(self.horizontal(position[2]), position)
+
+    def check(self, prefix: str = "current") -> None:
+        """depths (K,) finite and strictly increasing; velocities (K, 2) finite."""
+        d = check_array(f"{prefix}.depths", atleast_1d(self.depths), shape=(None,),
+                        increasing=True)
+        v = check_array(f"{prefix}.velocities", self.velocities, shape=(None, 2))
+        if d is not None and v is not None and v.shape[0] != d.shape[0]:
+            raise ConfigError(f"{prefix}.velocities", as_plain(v),
+                              f"needs one [ux, uy] row per depth ({d.shape[0]}), got "
+                              f"{v.shape[0]}")
 
 
 def profile_factor(profile: Any, depth: Array) -> Array:
@@ -261,7 +338,7 @@ def gauss_markov_path(key: Array, n: int, h: float, mean: Any, sigma: Any, tau: 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class GaussMarkovCurrent:
+class GaussMarkovCurrent(AbstractCurrent):
     """A slowly varying current: speed and direction Gauss-Markov processes.
 
     U_c(z, t) = f(z) V(t) (cos beta(t), sin beta(t), 0), with V and beta first-order
@@ -343,10 +420,21 @@ class GaussMarkovCurrent:
                                                                         jnp.sin(beta)])
         return _horizontal(uv, position)
 
+    def check(self, prefix: str = "current") -> None:
+        """dt > 0 (s); speeds, directions (M,) finite and of equal length;
+        profile (``current.profile``) a valid depth model or None."""
+        check_number(f"{prefix}.dt_s", self.dt, minimum=0.0, strict=True)
+        s = check_array(f"{prefix}.speeds", self.speeds, shape=(None,))
+        b = check_array(f"{prefix}.directions", self.directions, shape=(None,))
+        if s is not None and b is not None and s.shape != b.shape:
+            raise ConfigError(f"{prefix}.directions", as_plain(b),
+                              f"must have as many entries as {prefix}.speeds ({s.shape[0]})")
+        _check_profile(self.profile, f"{prefix}.profile")
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class SinusoidalCurrent:
+class SinusoidalCurrent(AbstractCurrent):
     """Harmonic components (tidal constituents, internal-wave-like oscillations).
 
     U_c(X, t) = U_base(X, t) + f(z) sum_i a_i cos(2 pi t / T_i + phi_i), with a_i the
@@ -383,10 +471,28 @@ class SinusoidalCurrent:
             out = out + self.base.velocity(position, time)
         return out
 
+    def check(self, prefix: str = "current") -> None:
+        """amplitudes (n, 2), periods (n,) > 0 (s), phases (n,) finite; base
+        (``current.base``) and profile valid."""
+        a = check_array(f"{prefix}.amplitudes", self.amplitudes, shape=(None, 2))
+        p = check_array(f"{prefix}.periods_s", atleast_1d(self.periods),
+                        shape=(None,))
+        f = check_array(f"{prefix}.phases_deg", atleast_1d(self.phases), shape=(None,))
+        if p is not None and np.any(p <= 0.0):
+            raise ConfigError(f"{prefix}.periods_s", as_plain(p), "every period must be > 0 (s)")
+        for name, arr in (("periods_s", p), ("phases_deg", f)):
+            if a is not None and arr is not None and arr.shape[0] != a.shape[0]:
+                raise ConfigError(f"{prefix}.{name}", as_plain(arr),
+                                  f"needs one entry per row of {prefix}.amplitudes "
+                                  f"({a.shape[0]}), got {arr.shape[0]}")
+        if self.base is not None:
+            self.base.check(f"{prefix}.base")
+        _check_profile(self.profile, f"{prefix}.profile")
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class SumCurrent:
+class SumCurrent(AbstractCurrent):
     """The sum of several currents (e.g. a tidal profile plus a wind-driven layer).
 
     Attributes:
@@ -401,3 +507,12 @@ class SumCurrent:
         for c in self.components:
             out = out + c.velocity(position, time)
         return out
+
+    def check(self, prefix: str = "current") -> None:
+        """each component (``current.components[i]``)."""
+        for i, c in enumerate(self.components):
+            _check_current(c, f"{prefix}.components[{i}]")
+
+
+#: The steady depth models a time-varying current's ``profile`` may be.
+DEPTH_PROFILES = (UniformCurrent, LinearShearCurrent, PowerLawCurrent, TabulatedCurrent)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import presets
+from towjax.errors import ConfigError
 from towjax.files import write_csv, write_json
 from towjax.results import Results
 from towjax.simulation import simulate
@@ -51,8 +52,6 @@ def run_config(cfg, progress: bool = False) -> tuple[Results, np.ndarray]:
     Steady state at ``cfg.inputs``, then the closed-loop run with the configured time
     stepping; returns (results, commanded depth at the output times).
     """
-    from towjax.errors import ConfigError
-
     if cfg.loop is None:
         raise ConfigError("controller", None, "the configuration has no [controller] "
                           '(type "fuzzy" or "pid"): nothing to close the loop')

@@ -74,15 +74,13 @@ def terminal_outputs(system: TowSystem, z: Any, inputs: Any = None, time: float 
     or do not match the movable fins, the deflections are reported as NaN. A
     terminal without ``describe`` gives {}.
     """
-    describe = getattr(system.terminal, "describe", None)
-    if describe is None:
-        return {}
-    n = len(getattr(system.terminal, "control_names", ()))
+    n = len(system.terminal.control_names)
     u = np.full(n, np.nan) if inputs is None else np.asarray(as_schedule(inputs).at(time),
                                                              dtype=float)
     if u.shape != (n,):
         u = np.full(n, np.nan)
-    return {k: float(v) for k, v in describe(np.asarray(z, dtype=float), u).items()}
+    return {k: float(v) for k, v in system.terminal.describe(np.asarray(z, dtype=float),
+                                                             u).items()}
 
 
 def steady_summary(steady: SteadyState, system: TowSystem, inputs: Any = None

@@ -19,13 +19,17 @@ CG/CB or the fins' lift effectiveness. Chosen (with the reason):
 - **calibrated** (see :mod:`towjax.calibration`): the displaced volume and the
   CG's x position, so that the steady tow at 3.14 m/s with delta_m = 7 deg,
   delta_t = 0.4 deg has depth 253.6 m and zero pitch. The values stored below are
-  the output of ``python -m towjax.calibration`` (rerun it after changing any
+  the output of ``towjax calibrate`` (rerun it after changing any
   other number here).
 """
 
+import math
+
 import jax.numpy as jnp
 
+from towjax import controller
 from towjax.cable import Cable
+from towjax.closed_loop import ControlLoop, SineDepthCommand
 from towjax.ship import ShipMotion
 from towjax.system import TowSystem
 from towjax.vehicle import HORIZONTAL, VERTICAL, Fin, Vehicle
@@ -106,16 +110,10 @@ PAPER_GAINS = dict(depth=(6.0, 5.0, 1.0), pitch_per_deg=(3.0, 3.0, 0.2))
 
 def paper_controller(mode: str = "exact", table: str = "printed", **kw):
     """Fuzzy controller parameters of the paper scenario (see :data:`PAPER_GAINS`)."""
-    import math
-
-    from towjax import controller
-
-    dKE, dKD, dKU = PAPER_GAINS["depth"]
-    pKE, pKD, pKU = PAPER_GAINS["pitch_per_deg"]
-    per_rad = 1.0 / math.radians(1.0)
-    return controller.fuzzy_params(
-        mode=mode, table=table, depth_gains=(dKE, dKD, math.radians(dKU)),
-        pitch_gains=(pKE * per_rad, pKD * per_rad, math.radians(pKU)), **kw)
+    depth, pitch = controller.gains_from_config_units(PAPER_GAINS["depth"],
+                                                      PAPER_GAINS["pitch_per_deg"])
+    return controller.fuzzy_params(mode=mode, table=table, depth_gains=depth,
+                                   pitch_gains=pitch, **kw)
 
 
 #: PID baseline gains (same grid-search procedure): depth kp 6 deg/m, ki 0.05 deg/(m s),
@@ -126,18 +124,12 @@ PAPER_PID_GAINS = dict(kp_deg=(6.0, 57.29577951308232), ki_deg=(0.05, 0.0),
 
 def paper_pid(**kw):
     """PID baseline parameters of the paper scenario (see :data:`PAPER_PID_GAINS`)."""
-    import math
-
-    from towjax import controller
-
     g = {k: tuple(math.radians(v) for v in vals) for k, vals in PAPER_PID_GAINS.items()}
     return controller.pid_params(kp=g["kp_deg"], ki=g["ki_deg"], kd=g["kd_deg"], **kw)
 
 
 def paper_loop(params=None):
     """The paper's closed loop: h_d = 253.6 + 10 sin(2 pi t / 600) from t = 300 s, theta_d = 0."""
-    from towjax.closed_loop import ControlLoop, SineDepthCommand
-
     return ControlLoop(paper_controller() if params is None else params,
                        SineDepthCommand(h0=PAPER_DEPTH, amplitude=10.0, period=600.0,
                                         start=300.0), 300.0)

@@ -408,9 +408,8 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         u_all = np.asarray(jax.vmap(inputs.at)(jnp.asarray(times)))
     else:  # the deflections decided at each output time (applied over the next step)
         u_all = with_initial(inputs.at(state0.time), np.asarray(stats[3])[:, -1])
-    describe = getattr(system.terminal, "describe", None)
-    extra = ({k: np.asarray(v) for k, v in describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
-             if describe is not None else {})
+    extra = {k: np.asarray(v) for k, v in
+             system.terminal.describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
     failure = {k: float(v) if k in ("time", "residual", "tension", "depth") else int(v)
                for k, v in fail.items()} if status != OK else {}
     res = Results(

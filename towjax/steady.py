@@ -23,7 +23,8 @@ import numpy as np
 from jax import Array, lax
 
 from towjax.cable import cable_residual
-from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError
+from towjax.checks import is_traced
+from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError, TowjaxError
 from towjax.frames import cable_frame
 from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
@@ -51,12 +52,15 @@ class SteadyState:
         scales: reference magnitudes used by the Newton solves.
         newton_iterations: Newton updates of the discrete polish (all its passes).
         newton_residual: final max |scaled residual|.
+        ok: () bool, the polish converged and every tension is positive (always True
+            for a steady state returned by a concrete call that raises on failure).
     """
 
     state: State
     scales: Scales
     newton_iterations: Array
     newton_residual: Array
+    ok: Array
 
 
 def _ode_rhs(s, x, system: TowSystem, ship_velocity: Array):
@@ -186,8 +190,20 @@ def _current_change(system: TowSystem, a: Array, b: Array) -> Array:
 
 def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
                  options: NewtonOptions | None = None, inputs: Array | None = None,
-                 max_passes: int = 8, raise_on_failure: bool = True) -> SteadyState:
-    """Steady towing at t = 0 with the ship velocity S(0).
+                 passes: int | None = None, raise_on_failure: bool = True) -> SteadyState:
+    """Steady towing at t = 0 with the ship velocity S(0) (docs/model.md: steady state).
+
+    The terminal's equilibrium in the current, RK4 shooting of the cable from the body
+    to the ship, then Newton on the discrete steady equations of ``scheme`` (the
+    "polish", differentiated implicitly: :func:`towjax.solver.implicit_solve`), so
+    derivatives with respect to any parameter of ``system`` are those of the discrete
+    solution. One function for both uses:
+
+    - called on concrete values: the system and inputs are checked first
+      (ConfigError names the field) and failures raise (unless ``raise_on_failure``
+      is False: then ``ok`` says);
+    - inside ``jit``, ``vmap`` or ``grad`` (traced values): no checks, nothing raised;
+      ``ok`` is False when the polish did not converge or a tension is not positive.
 
     Args:
         system: the towed system.
@@ -196,91 +212,36 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
         options: Newton options of the discrete polish.
         inputs: terminal inputs (e.g. control deflections, rad), an array or a
             :class:`~towjax.schedules.Schedule` (evaluated at t = 0); none for a point body.
-        max_passes: passes of shooting/polish for currents that vary in space.
+        passes: shooting/polish passes, for currents that vary in space (each pass
+            samples the current where the previous one put the cable; 1 is exact for a
+            current uniform in space). None: until the body and the currents the
+            polish sees stop changing (at most 8) on concrete values, 1 when traced.
+            An int (static): exactly that many.
+        raise_on_failure: concrete calls only.
 
     Raises:
         ConfigError: an invalid system description (names the field).
         SlackCableError: the steady tension is not positive somewhere.
         ConvergenceError: the discrete polish did not converge.
+        OutOfWaterError: the body or cable above the surface, or the body below the
+            seabed of a current that has one.
     """
-    validate_system(system)
-    validate_inputs(system.terminal, inputs)
+    traced = is_traced((system, inputs))
+    if not traced:
+        validate_system(system)
+        validate_inputs(system.terminal, inputs)
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)
     inputs = as_schedule(inputs).at(jnp.zeros(()))
-    body_pos = jnp.asarray(system.ship.start_position, dtype=float)
-    for _ in range(max_passes):  # fixed point on the body position (currents vary in space)
-        state, scales, body_pos, moved, T0, j, t_min = _first_guess(system, body_pos, inputs)
-        if not float(T0) > 0.0:
-            raise SlackCableError(0.0, 0, float(T0))
-        if float(moved) < 1e-9:
-            break
-    if not np.isfinite(float(t_min)) or float(t_min) <= 0.0:
-        raise SlackCableError(0.0, int(j), float(t_min))
-
-    iterations = 0  # Newton updates of every polish pass
-    for _ in range(max_passes):
-        new, res = polish(system, state, scales, inputs, scheme, options)
-        iterations += int(res.iterations)
-        if not bool(res.converged):
-            raise ConvergenceError(0.0, float(res.residual), int(res.iterations),
-                                   what="steady state")
-        change = float(_current_change(system, new.positions, state.positions))
-        state = new
-        if change < 1e-13:  # the currents seen by the polish are those of its result
-            break
-    tension = np.asarray(state.y[:, 0])
-    if tension.min() <= 0.0:
-        j = int(np.argmin(tension))
-        raise SlackCableError(0.0, j, float(tension[j]))
-    _check_in_water(system, state)
-    return SteadyState(state=state, scales=scales, newton_iterations=jnp.asarray(iterations),
-                       newton_residual=res.residual)
+    if traced:
+        return _steady_traced(system, inputs, scheme, options, 1 if passes is None else passes)
+    return _steady_concrete(system, inputs, scheme, options, passes, raise_on_failure)
 
 
-def _check_in_water(system: TowSystem, state: State) -> None:
-    """The body and the cable below the tow point are under water (Z >= 0, Z down) and
-    above the seabed of a current that has one (OutOfWaterError otherwise)."""
-    body = np.asarray(system.terminal.body_position(state.z, state.positions[0]))
-    depths = np.asarray(state.positions)[:-1, 2]  # without the tow point (on the ship)
-    surface = min(0.0, float(np.asarray(state.ship_position)[2]))
-    tol = 1e-6 * float(system.cable.length)
-    if body[2] < -tol:
-        raise OutOfWaterError(float(state.time), "the body", float(body[2]),
-                              "above the sea surface")
-    if depths.min() < surface - tol:
-        j = int(np.argmin(depths))
-        raise OutOfWaterError(float(state.time), f"cable node {j}", float(depths[j]),
-                              "above the sea surface")
-    seabed = getattr(system.current, "seabed_depth", None)
-    if seabed is not None and body[2] > float(seabed):
-        raise OutOfWaterError(float(state.time), "the body", float(body[2]),
-                              f"below the seabed (current.seabed_depth = {float(seabed):g} m)")
-
-
-def steady_state_traced(system: TowSystem, inputs: Array | None = None, *,
-                        scheme: Scheme | None = None, options: NewtonOptions | None = None,
-                        passes: int = 1) -> tuple[SteadyState, Array]:
-    """:func:`steady_state` as a traceable function: for ``jit``, ``vmap`` and ``grad``.
-
-    The same steps (terminal equilibrium, RK4 shooting, Newton polish of the discrete
-    steady equations) without Python-side checks; ``passes`` (static) repeats shooting
-    and polish a fixed number of times, for currents that vary in space (1 is exact
-    for a current uniform in space). The polish is differentiated implicitly
-    (:func:`towjax.solver.implicit_solve`), so derivatives of the steady state with
-    respect to any parameter of ``system`` (cable drag, vehicle volume, wing geometry)
-    are those of the discrete solution (for currents that vary in space, at the
-    sampling positions of the last pass).
-
-    Returns ``(steady, ok)``: ``ok`` is False when the polish did not converge or a
-    tension is not positive (check it, e.g. with :func:`towjax.results` status codes
-    or ``jnp.where``; it is never raised from traced code).
-    """
-    scheme = BoxScheme() if scheme is None else scheme
-    options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
-               if options is None else options)
-    inputs = as_schedule(inputs).at(jnp.zeros(()))
+def _steady_traced(system: TowSystem, inputs: Array, scheme: Scheme, options: NewtonOptions,
+                   passes: int) -> SteadyState:
+    """The steady state as traced operations (a fixed number of passes)."""
     body_pos = jnp.asarray(system.ship.start_position, dtype=float)
     for _ in range(passes):
         T0, z, rel, body_pos = _shooting_pass(system, body_pos, inputs)
@@ -294,4 +255,66 @@ def steady_state_traced(system: TowSystem, inputs: Array | None = None, *,
         iterations = iterations + res.iterations
     ok = res.converged & (jnp.min(state.y[:, 0]) > 0.0) & (T0 > 0.0)
     return SteadyState(state=state, scales=scales, newton_iterations=iterations,
-                       newton_residual=res.residual), ok
+                       newton_residual=res.residual, ok=ok)
+
+
+def _steady_concrete(system: TowSystem, inputs: Array, scheme: Scheme, options: NewtonOptions,
+                     passes: int | None, raise_on_failure: bool) -> SteadyState:
+    """The steady state from Python: compiled pieces, checks between them, errors."""
+    failure: TowjaxError | None = None
+    n_passes = 8 if passes is None else passes
+    body_pos = jnp.asarray(system.ship.start_position, dtype=float)
+    for _ in range(n_passes):  # fixed point on the body position (currents vary in space)
+        state, scales, body_pos, moved, T0, j, t_min = _first_guess(system, body_pos, inputs)
+        if not float(T0) > 0.0:
+            failure = SlackCableError(0.0, 0, float(T0))
+            break
+        if passes is None and float(moved) < 1e-9:
+            break
+    if failure is None and (not np.isfinite(float(t_min)) or float(t_min) <= 0.0):
+        failure = SlackCableError(0.0, int(j), float(t_min))
+    iterations, residual = 0, jnp.asarray(jnp.inf)  # Newton updates of every polish pass
+    for _ in range(n_passes if failure is None else 0):
+        new, res = polish(system, state, scales, inputs, scheme, options)
+        iterations += int(res.iterations)
+        residual = res.residual
+        if not bool(res.converged):
+            failure = ConvergenceError(0.0, float(res.residual), int(res.iterations),
+                                       what="steady state")
+            break
+        change = float(_current_change(system, new.positions, state.positions))
+        state = new
+        if passes is None and change < 1e-13:  # the currents the polish saw are its result's
+            break
+    if failure is None:
+        tension = np.asarray(state.y[:, 0])
+        if tension.min() <= 0.0:
+            j = int(np.argmin(tension))
+            failure = SlackCableError(0.0, j, float(tension[j]))
+    if failure is None:
+        failure = _out_of_water(system, state)
+    if failure is not None and raise_on_failure:
+        raise failure
+    return SteadyState(state=state, scales=scales, newton_iterations=jnp.asarray(iterations),
+                       newton_residual=residual, ok=jnp.asarray(failure is None))
+
+
+def _out_of_water(system: TowSystem, state: State) -> OutOfWaterError | None:
+    """An OutOfWaterError unless the body and the cable below the tow point are under
+    water (Z >= 0, Z down) and above the seabed of a current that has one."""
+    body = np.asarray(system.terminal.body_position(state.z, state.positions[0]))
+    depths = np.asarray(state.positions)[:-1, 2]  # without the tow point (on the ship)
+    surface = min(0.0, float(np.asarray(state.ship_position)[2]))
+    tol = 1e-6 * float(system.cable.length)
+    if body[2] < -tol:
+        return OutOfWaterError(float(state.time), "the body", float(body[2]),
+                              "above the sea surface")
+    if depths.min() < surface - tol:
+        j = int(np.argmin(depths))
+        return OutOfWaterError(float(state.time), f"cable node {j}", float(depths[j]),
+                              "above the sea surface")
+    seabed = getattr(system.current, "seabed_depth", None)
+    if seabed is not None and body[2] > float(seabed):
+        return OutOfWaterError(float(state.time), "the body", float(body[2]),
+                              f"below the seabed (current.seabed_depth = {float(seabed):g} m)")
+    return None

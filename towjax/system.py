@@ -21,19 +21,18 @@ momentum rows / T_ref), so every scaled equation is a dimensionless jump.
 """
 
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax import Array
 
 from towjax.cable import Cable, NodeTerms, node_terms, residual_from_terms
-from towjax.currents import UniformCurrent
+from towjax.currents import AbstractCurrent, UniformCurrent
 from towjax.frames import angle_trig, cable_frame
 from towjax.linalg import BlockTridiagonal
 from towjax.schemes import Scheme
 from towjax.ship import ShipMotion
-from towjax.terminals import PointBody
+from towjax.terminals import AbstractTerminal, PointBody
 from towjax.water import Water
 
 MOMENTUM = slice(3, 6)
@@ -47,18 +46,19 @@ class TowSystem:
 
     Attributes:
         cable: the :class:`~towjax.cable.Cable`.
-        terminal: what hangs at node 0 (:class:`~towjax.terminals.PointBody`,
-            :class:`~towjax.terminals.Anchor`, ...).
+        terminal: what hangs at node 0, an :class:`~towjax.terminals.AbstractTerminal`
+            (:class:`~towjax.terminals.PointBody`, :class:`~towjax.vehicle.Vehicle`,
+            :class:`~towjax.terminals.Anchor`).
         ship: the tow point's motion.
         water: density and gravity.
-        current: any PyTree with ``velocity(position, time)``.
+        current: an :class:`~towjax.currents.AbstractCurrent`.
     """
 
     cable: Cable = dataclasses.field(default_factory=Cable)
-    terminal: Any = dataclasses.field(default_factory=PointBody)
+    terminal: AbstractTerminal = dataclasses.field(default_factory=PointBody)
     ship: ShipMotion = dataclasses.field(default_factory=ShipMotion)
     water: Water = dataclasses.field(default_factory=Water)
-    current: Any = dataclasses.field(default_factory=UniformCurrent)
+    current: AbstractCurrent = dataclasses.field(default_factory=UniformCurrent)
 
     @property
     def n_nodes(self) -> int:
@@ -121,10 +121,7 @@ def prepared(system: TowSystem) -> TowSystem:
     so that parameter-only quantities (a vehicle's volume, CG, inertia, added mass) are
     not recomputed at every residual and Jacobian evaluation. The same equations; their
     derivatives with respect to the parameters flow through this evaluation."""
-    prep = getattr(system.terminal, "prepared", None)
-    if prep is None:
-        return system
-    return dataclasses.replace(system, terminal=prep(system.water))
+    return dataclasses.replace(system, terminal=system.terminal.prepared(system.water))
 
 
 def node_positions(cable: Cable, y: Array, ship_position: Array) -> Array:
@@ -260,9 +257,9 @@ def _terminal_residual(y0, z, system, scheme, ctx, scales, steady):
 def _rate_terms(term, dynamics, zd: Array, water) -> Array:
     """The terminal's dynamics terms that hold the rates: its ``rate_terms``, or the
     derivative of its dynamics along the rates (they are affine in them)."""
-    rate_terms = getattr(term, "rate_terms", None)
-    if rate_terms is not None:
-        return rate_terms(zd, water)
+    rates = term.rate_terms(zd, water)
+    if rates is not None:
+        return rates
     return jax.jvp(dynamics, (jnp.zeros_like(zd),), (zd,))[1]
 
 

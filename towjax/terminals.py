@@ -7,34 +7,103 @@ affine in Zdot, which the time scheme evaluates exactly like the cable's
 equations. The cable, the Newton solver and the scan know nothing else about it;
 the 6-DOF vehicle is one more class with the same methods.
 
-Methods every terminal provides:
-
-- ``n_unknowns`` (static int)
-- ``coupling(y0, z) -> (3,)``: cable-end velocity minus attachment velocity (inertial, m/s)
-- ``dynamics(y0, z, zdot, current, inputs, water) -> (n_unknowns,)``
-- ``scales(tension_ref, speed_ref) -> (z_scale, dynamics_scale)``: magnitudes that
-  make unknowns and equations O(1) for the Newton solve
-- ``steady_end(ship_velocity, current, inputs, water) -> (T0, vt0, vp0, z)``: the
-  cable-end values and Z in steady towing (docs/model.md: steady state)
-- ``body_position(z, r0) -> (3,)``: position of the body's reference point given the
-  cable-end position r0
-- ``rate_terms(zdot, water) -> (n_unknowns,)``: the part of ``dynamics`` that holds
-  the rates (optional; without it, the derivative of ``dynamics`` along ``zdot``)
-- ``prepared(water)``: the same terminal with its derived, parameter-only properties
-  evaluated and stored (a vehicle's mass matrices); runs and steady solves use this
-  once instead of recomputing them at every residual evaluation (optional; a
-  terminal without it is used as is)
+Every terminal subclasses :class:`AbstractTerminal`, which names the methods the
+step equations, the steady state, the controller and the results call (abstract:
+``coupling``, ``dynamics``, ``scales``, ``steady_end``, ``body_position``; with
+defaults: ``rate_terms``, ``prepared``, ``attitude``, ``measure``, ``describe``,
+``control_names``, ``check``). :class:`PointBody` and :class:`Anchor` are here, the
+6-DOF :class:`~towjax.vehicle.Vehicle` in :mod:`towjax.vehicle`.
 """
 
+import abc
 import dataclasses
+import math
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 from jax import Array
 
 from towjax.cable import smooth_abs
+from towjax.checks import as_scalar, check_array, check_finite_leaves, check_number, is_traced
 from towjax.frames import angles_from_tangent, cable_frame, tangent
 from towjax.water import Water
+
+
+class AbstractTerminal(abc.ABC):
+    """What hangs on the cable's node 0 (docs/model.md: boundary conditions and terminals).
+
+    A terminal is a frozen dataclass registered as a PyTree (numbers as leaves) with
+    ``n_unknowns`` (a static int, a class attribute) unknowns Z and these methods;
+    ``y0`` is the cable's node-0 unknowns (T, u, v, w, vt, vp), ``r0`` its position
+    (inertial, m), ``current`` the water velocity there (m/s), ``inputs`` the
+    terminal's inputs (rad; :attr:`control_names` order).
+    """
+
+    n_unknowns: ClassVar[int]
+
+    @abc.abstractmethod
+    def coupling(self, y0: Array, z: Array) -> Array:
+        """(3,) cable-end velocity minus the attachment point's (inertial, m/s)."""
+
+    @abc.abstractmethod
+    def dynamics(self, y0: Array, z: Array, zdot: Array, current: Array, inputs: Array,
+                 water: Water) -> Array:
+        """(n_unknowns,) the equations of Z, affine in ``zdot``."""
+
+    @abc.abstractmethod
+    def scales(self, tension_ref: Array, speed_ref: Array) -> tuple[Array, Array]:
+        """(z_scale, dynamics_scale), each (n_unknowns,): magnitudes that make the
+        unknowns and equations O(1) for the Newton solve."""
+
+    @abc.abstractmethod
+    def steady_end(self, ship_velocity: Array, current: Array, inputs: Array, water: Water
+                   ) -> tuple[Array, Array, Array, Array]:
+        """(T0 N, vt0 rad, vp0 rad, z) of steady towing (docs/model.md: steady state)."""
+
+    @abc.abstractmethod
+    def body_position(self, z: Array, r0: Array) -> Array:
+        """(3,) position of the body's reference point (inertial, m)."""
+
+    def rate_terms(self, zdot: Array, water: Water) -> Array | None:
+        """The part of :meth:`dynamics` that holds the rates, or None (the default):
+        the step equations then take the derivative of ``dynamics`` along ``zdot``."""
+        del zdot, water
+        return None
+
+    def prepared(self, water: Water) -> "AbstractTerminal":
+        """The terminal with its parameter-only properties evaluated and stored (a
+        vehicle's mass matrices), used once per run or steady solve; the default is
+        the terminal itself."""
+        del water
+        return self
+
+    @property
+    def control_names(self) -> tuple[str, ...]:
+        """Names of the inputs, in order (a vehicle's movable fins); none by default."""
+        return ()
+
+    def attitude(self, z: Array) -> Array:
+        """(3,) roll, pitch, yaw of the body (rad); zeros for a terminal without one."""
+        return jnp.zeros(3, dtype=jnp.result_type(z, float))
+
+    def measure(self, z: Array, r0: Array) -> Array:
+        """What a depth and attitude controller sees: (depth of the body m, pitch rad)."""
+        return jnp.stack([self.body_position(z, r0)[2], self.attitude(z)[1]])
+
+    def describe(self, z: Array, inputs: Array) -> dict[str, Array]:
+        """Named outputs for results and summaries (a vehicle's attitude and
+        deflections, deg), broadcasting over leading axes of ``z`` and ``inputs``;
+        none by default."""
+        del z, inputs
+        return {}
+
+    def check(self, prefix: str = "body", water: Water | None = None) -> None:
+        """ConfigError naming the first invalid value (``prefix.field``); values that are
+        JAX tracers are skipped. ``water``, when given, allows the checks that need it
+        (a vehicle's total mass matrix). The default: every numeric leaf finite."""
+        del water
+        check_finite_leaves(self, prefix)
 
 
 def _cable_pull(y0: Array) -> Array:
@@ -49,7 +118,7 @@ def _cable_end_velocity(y0: Array) -> Array:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class PointBody:
+class PointBody(AbstractTerminal):
     """A towed point body (translation only): WHOI Cable's/MoorDyn's buoy or point.
 
     Unknowns Z = body velocity (3, inertial, m/s). Dynamics:
@@ -72,11 +141,6 @@ class PointBody:
     ref_area: float = jnp.pi * 0.4**2
 
     n_unknowns = 3
-
-    def prepared(self, water: Water) -> "PointBody":
-        """Itself (nothing derived to store; see :meth:`towjax.vehicle.Vehicle.prepared`)."""
-        del water
-        return self
 
     def wet_weight(self, water: Water) -> Array:
         """(mass - rho Vol) g, N, positive sinks."""
@@ -117,14 +181,16 @@ class PointBody:
         del z
         return r0
 
-    def measure(self, z: Array, r0: Array) -> Array:
-        """(depth m, pitch rad = 0): a point body has no attitude."""
-        return jnp.stack([r0[2], 0.0 * r0[2]])
+    def check(self, prefix: str = "body", water: Water | None = None) -> None:
+        """mass > 0 (kg); volume (m^3), added_mass_coeff, drag_coeff, ref_area (m^2) >= 0."""
+        check_number(f"{prefix}.mass", self.mass, minimum=0.0, strict=True)
+        for name in ("volume", "added_mass_coeff", "drag_coeff", "ref_area"):
+            check_number(f"{prefix}.{name}", getattr(self, name), minimum=0.0)
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class Anchor:
+class Anchor(AbstractTerminal):
     """A fixed end (an anchor or clamp): node 0 does not move. No unknowns.
 
     For a steady solve the cable-end tension and angles are given (a mooring line
@@ -143,11 +209,6 @@ class Anchor:
     velocity: Array = dataclasses.field(default_factory=lambda: jnp.zeros(3))
 
     n_unknowns = 0
-
-    def prepared(self, water: Water) -> "Anchor":
-        """Itself (nothing derived to store)."""
-        del water
-        return self
 
     def coupling(self, y0: Array, z: Array) -> Array:
         del z
@@ -170,5 +231,16 @@ class Anchor:
     def body_position(self, z: Array, r0: Array) -> Array:
         return r0
 
+    def check(self, prefix: str = "body", water: Water | None = None) -> None:
+        """tension > 0 (N); elevation and azimuth finite (named in degrees,
+        ``body.elevation_deg``); velocity (3,) finite (m/s)."""
+        check_number(f"{prefix}.tension", self.tension, minimum=0.0, strict=True)
+        for name in ("elevation", "azimuth"):
+            value = getattr(self, name)
+            if not is_traced(value):
+                value = math.degrees(as_scalar(f"{prefix}.{name}_deg", value))
+            check_number(f"{prefix}.{name}_deg", value)
+        check_array(f"{prefix}.velocity", self.velocity, shape=(3,))
 
-__all__ = ["Anchor", "PointBody", "smooth_abs"]
+
+__all__ = ["AbstractTerminal", "Anchor", "PointBody", "smooth_abs"]

@@ -26,7 +26,7 @@ from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.simulation import rollout
 from towjax.solver import NewtonOptions
-from towjax.steady import SteadyState, steady_state_traced
+from towjax.steady import SteadyState, steady_state
 from towjax.system import TowSystem
 from towjax.validation import time_grid
 
@@ -86,20 +86,21 @@ def closed_loop_run(system: TowSystem, loop, inputs: Array, *, dt: float, t_end:
         inputs: trim deflections (rad): the steady state's, held until switch-on.
         dt, t_end, output_interval: s, Python floats (they fix the number of steps).
         initial: a steady state to start from (default: solved here by
-            :func:`towjax.steady.steady_state_traced`, so derivatives include how the
+            :func:`towjax.steady.steady_state`, so derivatives include how the
             steady state moves with the parameters).
         checkpoint: checkpoint the scan once per output interval (bounded memory
             under ``jax.grad``; costs one extra forward pass in the backward sweep).
         steady_passes: shooting/polish passes of the steady state (static; ``passes``
-            of :func:`~towjax.steady.steady_state_traced`): 1 is exact for a current
+            of :func:`~towjax.steady.steady_state`): 1 is exact for a current
             uniform in space, more for currents that vary with depth.
     """
     n_out, every = _counts(dt, t_end, output_interval)
     scheme = BoxScheme() if scheme is None else scheme
     options = NewtonOptions() if options is None else options
     if initial is None:
-        initial, steady_ok = steady_state_traced(system, inputs, scheme=scheme,
-                                                 passes=steady_passes)
+        initial = steady_state(system, inputs=inputs, scheme=scheme, passes=steady_passes,
+                               raise_on_failure=False)
+        steady_ok = initial.ok
     else:
         steady_ok = jnp.bool_(True)
     sched = as_schedule(inputs)
@@ -119,8 +120,8 @@ def closed_loop_run(system: TowSystem, loop, inputs: Array, *, dt: float, t_end:
     u0 = sched.at(state0.time)
     step_u = stats[3].reshape(n_out * every, -1)
     u_out = cat(u0, stats[3][:, -1]) if loop is not None else jax.vmap(sched.at)(t)
-    # Attitude: a vehicle's Euler angles (z[6:9]); a point body has none.
-    pitch, roll = (z[:, 7], z[:, 6]) if z.shape[1] >= 9 else (0.0 * t, 0.0 * t)
+    attitude = jax.vmap(term.attitude)(z)  # (roll, pitch, yaw); zeros for a point body
+    pitch, roll = attitude[:, 1], attitude[:, 0]
     if loop is not None:
         cmd = jax.vmap(loop.commands.at)(t)
     else:  # open loop: nothing commanded; the "errors" are zero

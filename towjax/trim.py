@@ -106,18 +106,16 @@ def trim_traced(system: TowSystem, depth: Array, pitch: Array = 0.0, guess: Arra
     ``depth`` (m) at ``pitch`` (rad) in the discrete steady state of ``system``.
 
     Newton (``iterations`` fixed steps, Jacobian by forward mode through
-    :func:`towjax.steady.steady_state_traced`) inside ``lax.custom_root``: derivatives
+    :func:`towjax.steady.steady_state`) inside ``lax.custom_root``: derivatives
     of the trim with respect to the system's parameters (a wing chord, say) come from
     the implicit function theorem, not from the iterations. Check convergence at the
     Python edge (e.g. with :func:`steady_outputs`) when it matters.
     """
-    from towjax.steady import steady_state_traced
-
     targets = jnp.stack([jnp.asarray(depth, dtype=float), jnp.asarray(pitch, dtype=float)])
     guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
 
     def outputs(d):
-        st = steady_state_traced(system, d)[0].state
+        st = steady_state(system, inputs=d, passes=1, raise_on_failure=False).state
         body = system.terminal.body_position(st.z, st.positions[0])
         return jnp.stack([body[2], st.z[7]]) - targets
 

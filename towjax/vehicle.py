@@ -32,6 +32,7 @@ Defaults, documented choices:
 """
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -39,8 +40,11 @@ import numpy as np
 from jax import Array
 
 from towjax import hydrodynamics as hd
+from towjax.checks import as_plain, as_scalar, check_array, check_number, check_symmetric, is_traced
+from towjax.errors import ConfigError
 from towjax.frames import angles_from_tangent, cable_frame, cross, euler_matrix, euler_rates
 from towjax.linalg import matvec
+from towjax.terminals import AbstractTerminal
 from towjax.water import Water
 
 HORIZONTAL, VERTICAL = "horizontal", "vertical"
@@ -91,7 +95,7 @@ class Fin:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class Vehicle:
+class Vehicle(AbstractTerminal):
     """A towed vehicle: cylindrical hull, lifting surfaces, mass properties, tow point.
 
     Attributes:
@@ -290,10 +294,6 @@ class Vehicle:
         tau, E = self._steady_loads(angles, ship_velocity, current, inputs, water)
         return -matvec(E.T, tau[:3])
 
-    def measure(self, z: Array, r0: Array) -> Array:
-        """What the controller sees: (depth of the body origin m, pitch rad)."""
-        return jnp.stack([self.body_position(z, r0)[2], z[7]])
-
     def equilibrium_residual(self, angles: Array, ship_velocity: Array, current: Array,
                              inputs: Array, water: Water) -> Array:
         """Moment balance of steady towing (docs/model.md: steady state), / (m g L).
@@ -335,6 +335,10 @@ class Vehicle:
         z = jnp.concatenate([matvec(E, ship_velocity), jnp.zeros(3), angles])
         return tension, vt, vp, z
 
+    def attitude(self, z: Array) -> Array:
+        """(3,) roll, pitch, yaw (rad): the unknowns z[6:9]."""
+        return z[6:9]
+
     def describe(self, z: Array, inputs: Array) -> dict:
         """Named outputs for results: attitude in degrees and the deflections."""
         out = {"roll_deg": jnp.degrees(z[..., 6]), "pitch_deg": jnp.degrees(z[..., 7]),
@@ -344,3 +348,77 @@ class Vehicle:
                 name, f"delta_{name}_deg")
             out[key] = jnp.degrees(inputs[..., k])
         return out
+
+    def check(self, prefix: str = "body", water: Water | None = None) -> None:
+        """A towed vehicle (body axes x forward, z down, origin at the hull centre).
+
+        - mass, hull_length, hull_diameter > 0 (kg, m); volume > 0 (m^3) if given;
+          hull_axial_cd, hull_crossflow_cd >= 0;
+        - tow_point (3,) finite and no farther than one hull length from the hull
+          centre (m); cg, cb (3,) finite if given;
+        - inertia (3, 3) symmetric positive definite (kg m^2) if given; added_mass
+          (6, 6) symmetric if given, and then (with ``water``) M_RB + M_A positive
+          definite (strip theory always is);
+        - each fin ``body.fin[i]``: chord, span > 0 (m); position (3,) finite;
+          orientation "horizontal" or "vertical"; thickness_ratio, lift_effectiveness,
+          cd0 >= 0; oswald > 0; stall angle in (0, 90] deg; names unique.
+        """
+        for name in ("mass", "hull_length", "hull_diameter"):
+            check_number(f"{prefix}.{name}", getattr(self, name), minimum=0.0, strict=True)
+        for name in ("hull_axial_cd", "hull_crossflow_cd"):
+            check_number(f"{prefix}.{name}", getattr(self, name), minimum=0.0)
+        if self.volume is not None:
+            check_number(f"{prefix}.volume", self.volume, minimum=0.0, strict=True)
+        tow = check_array(f"{prefix}.tow_point", self.tow_point, shape=(3,))
+        if tow is not None and not is_traced(self.hull_length):
+            length = float(self.hull_length)
+            distance = float(np.linalg.norm(tow))
+            if distance > length:
+                raise ConfigError(f"{prefix}.tow_point", as_plain(tow),
+                                  f"is {distance:.4g} m from the hull centre, farther than one "
+                                  f"hull length ({length:g} m): body axes are x forward, z down, "
+                                  "origin at the hull centre")
+        for name in ("cg", "cb"):
+            if getattr(self, name) is not None:
+                check_array(f"{prefix}.{name}", getattr(self, name), shape=(3,))
+        if self.inertia is not None:
+            check_array(f"{prefix}.inertia", self.inertia, shape=(3, 3))
+            check_symmetric(f"{prefix}.inertia", self.inertia, positive_definite=True)
+        if self.added_mass is not None:
+            check_array(f"{prefix}.added_mass", self.added_mass, shape=(6, 6))
+            check_symmetric(f"{prefix}.added_mass", self.added_mass)
+        if self.rigid_mass is not None:
+            check_array(f"{prefix}.rigid_mass", self.rigid_mass, shape=(6, 6))
+            check_symmetric(f"{prefix}.rigid_mass", self.rigid_mass, positive_definite=True)
+        names: dict[str, int] = {}
+        for i, fin in enumerate(self.fins):
+            f = f"{prefix}.fin[{i}]"
+            if fin.orientation not in (HORIZONTAL, VERTICAL):
+                raise ConfigError(f"{f}.orientation", fin.orientation,
+                                  f'must be "{HORIZONTAL}" or "{VERTICAL}"')
+            for name in ("chord", "span", "oswald"):
+                check_number(f"{f}.{name}", getattr(fin, name), minimum=0.0, strict=True)
+            for name in ("thickness_ratio", "lift_effectiveness", "cd0"):
+                check_number(f"{f}.{name}", getattr(fin, name), minimum=0.0)
+            check_array(f"{f}.position", fin.position, shape=(3,))
+            if not is_traced(fin.stall_angle):
+                stall = math.degrees(as_scalar(f"{f}.stall_angle_deg", fin.stall_angle))
+                check_number(f"{f}.stall_angle_deg", stall, minimum=0.0, strict=True)
+                if stall > 90.0:
+                    raise ConfigError(f"{f}.stall_angle_deg", stall, "must be at most 90 deg")
+            if fin.name in names:
+                raise ConfigError(f"{f}.name", fin.name,
+                                  f"must be unique ({prefix}.fin[{names[fin.name]}] has the same "
+                                  "name)")
+            names[fin.name] = i
+
+
+        if water is None or self.added_mass is None or is_traced(self) or is_traced(water):
+            return
+        total = np.asarray(self.mass_matrix(water), dtype=float)
+        eig = np.linalg.eigvalsh(0.5 * (total + total.T))
+        if not eig[0] > 0.0:
+            raise ConfigError(f"{prefix}.added_mass", as_plain(np.asarray(self.added_mass)),
+                              "makes M_RB + M_A not positive definite (smallest eigenvalue "
+                              f"{eig[0]:.4g}); the added mass of a body in an ideal fluid is "
+                              "positive semi-definite")

@@ -26,7 +26,7 @@ import numpy as np
 
 from towjax import metrics
 from towjax.trajectory import closed_loop_run
-from towjax.trim import trim_traced
+from towjax.trim import trim, trim_traced
 from tuning import paths
 from tuning.controller_tuning import GAIN_PATHS
 from tuning.optimizers import lbfgs, print_progress
@@ -90,11 +90,11 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
 
     def run(u):
         params, system = split(u)
-        trim = trim_traced(system, depth0, 0.0, guess) if retrim else guess
+        deflections = trim_traced(system, depth0, 0.0, guess) if retrim else guess
         loop = dataclasses.replace(sc.loop, params=params)
-        return closed_loop_run(system, loop, trim, dt=sc.dt, t_end=sc.t_end,
+        return closed_loop_run(system, loop, deflections, dt=sc.dt, t_end=sc.t_end,
                                output_interval=sc.output_interval, scheme=sc.scheme,
-                               options=sc.options), system, trim
+                               options=sc.options), system, deflections
 
     def loss(u):
         traj, system, _ = run(u)
@@ -124,8 +124,6 @@ def designed(scenario: Scenario, values: dict, retrim: bool = True) -> Scenario:
     """``scenario`` with the co-designed gains and wing ({"gain:..."/"wing:...": value})
     written in, re-trimmed (Python edge: :func:`towjax.trim.trim`) unless ``retrim`` is
     False."""
-    from towjax.trim import trim
-
     gains = {k[5:]: v for k, v in values.items() if k.startswith("gain:")}
     wing = {k[5:]: v for k, v in values.items() if k.startswith("wing:")}
     system = paths.assign(scenario.system, wing)

@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import metrics
+from towjax.controller import gains_to_config_units
+from towjax.steady import steady_state
 from tuning import paths
 from tuning.optimizers import lbfgs, print_progress
 from tuning.scenario import Scenario
@@ -83,8 +85,6 @@ def tune_controller(scenario: Scenario, *, targets: Targets | None = None,
     smooth = scenario.with_controller_mode("smooth")
     params0 = smooth.loop.params
     x0 = paths.select(params0, gain_paths)
-    from towjax.steady import steady_state
-
     initial = steady_state(smooth.system, scheme=smooth.scheme, inputs=smooth.inputs)
 
     def loss(u):  # the steady state does not depend on the gains: solved once
@@ -107,7 +107,6 @@ def apply_gains(params, gains: dict):
 
 def gains_for_config(gains: dict) -> dict:
     """``[controller]`` keys (depth_gains, pitch_gains) in the config's units."""
-    d = [gains["depth.K_E"], gains["depth.K_D"], math.degrees(gains["depth.K_U"])]
-    r = math.radians(1.0)
-    p = [gains["pitch.K_E"] * r, gains["pitch.K_D"] * r, math.degrees(gains["pitch.K_U"])]
+    d, p = gains_to_config_units([float(gains[f"depth.{k}"]) for k in ("K_E", "K_D", "K_U")],
+                                 [float(gains[f"pitch.{k}"]) for k in ("K_E", "K_D", "K_U")])
     return {"depth_gains": d, "pitch_gains": p}

@@ -25,27 +25,27 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jax import lax
 
-from tuning.optimizers import (
-    _RUNNING,
+from tuning.iterations import (
     FTOL,
     GTOL,
     LINESEARCH,
     NONFINITE,
+    RUNNING,
     STALLED,
     XTOL,
     History,
     OptimizeResult,
     Progress,
-    _check_int,
-    _check_tol,
-    _finite,
-    _flatten,
-    _init_history,
-    _make_history,
-    _record,
-    _report,
-    _report_final,
-    _Static,
+    Static,
+    all_finite,
+    check_int,
+    check_tol,
+    flatten,
+    init_history,
+    make_history,
+    record,
+    report,
+    report_final,
 )
 
 Array = jax.Array
@@ -130,8 +130,8 @@ def gauss_newton(residual_fn: Callable[[PyTree], Array], x0: PyTree, *, maxiter:
         :class:`LeastSquaresResult` with ``jacobian``, ``covariance`` and ``stderr`` at
         the solution.
     """
-    maxiter = _check_int("maxiter", maxiter, 0)
-    max_backtrack = _check_int("max_backtrack", max_backtrack, 1)
+    maxiter = check_int("maxiter", maxiter, 0)
+    max_backtrack = check_int("max_backtrack", max_backtrack, 1)
     if method not in ("lm", "gn"):
         raise ValueError(f"method must be 'lm' or 'gn', got {method!r}")
     if jacobian not in ("fwd", "rev"):
@@ -139,8 +139,8 @@ def gauss_newton(residual_fn: Callable[[PyTree], Array], x0: PyTree, *, maxiter:
     if isinstance(damping0, (int, float)) and not damping0 > 0.0:
         raise ValueError(f"damping0 must be > 0, got {damping0!r}")
     for name, tol in (("gtol", gtol), ("ftol", ftol), ("xtol", xtol)):
-        _check_tol(name, tol)
-    return _gn_jit(_Static(residual_fn), _Static(progress), x0, damping0, gtol, xtol, ftol,
+        check_tol(name, tol)
+    return _gn_jit(Static(residual_fn), Static(progress), x0, damping0, gtol, xtol, ftol,
                    maxiter=maxiter, method=method, jacobian=jacobian,
                    max_backtrack=max_backtrack)
 
@@ -148,7 +148,7 @@ def gauss_newton(residual_fn: Callable[[PyTree], Array], x0: PyTree, *, maxiter:
 def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, method, jacobian,
              max_backtrack):
     residual_fn, progress = fun_s.value, progress_s.value
-    x, unravel = _flatten(x0)
+    x, unravel = flatten(x0)
 
     def res(xf):
         r = jnp.asarray(residual_fn(unravel(xf)))
@@ -163,11 +163,11 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
     F0 = 0.5 * (r0 @ r0)
     g0 = J0.T @ r0
     gn0 = jnp.linalg.norm(g0)
-    reason0 = jnp.where(~_finite(r0, J0), NONFINITE, jnp.where(gn0 <= gtol, GTOL, _RUNNING))
-    _report(progress, jnp.asarray(0), F0, gn0)
+    reason0 = jnp.where(~all_finite(r0, J0), NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
+    report(progress, jnp.asarray(0), F0, gn0)
 
     def xtol_hit(h, xc):
-        return _finite(h) & (jnp.linalg.norm(h) <= xtol * (xtol + jnp.linalg.norm(xc)))
+        return all_finite(h) & (jnp.linalg.norm(h) <= xtol * (xtol + jnp.linalg.norm(xc)))
 
     def keep_or(new_ok, x_new, x_old):
         return jnp.where(new_ok, x_new, x_old)
@@ -185,9 +185,9 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
         F_new = 0.5 * (r_new @ r_new)
         pred = 0.5 * (h @ (mu * D * h - g))
         gain = (F - F_new) / pred
-        cand = ~xstop & _finite(h, r_new) & (pred > 0.0) & (F_new < F)
+        cand = ~xstop & all_finite(h, r_new) & (pred > 0.0) & (F_new < F)
         J_new = lax.cond(cand, jac, lambda _: J, x_new)
-        acc = cand & _finite(J_new)
+        acc = cand & all_finite(J_new)
         mu_acc = mu * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
         mu_new = jnp.where(acc, mu_acc, mu * nu)
         nu_new = jnp.where(acc, 2.0, 2.0 * nu)
@@ -203,9 +203,9 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
             xstop, XTOL,
             jnp.where(acc & (gn_k <= gtol), GTOL,
                       jnp.where(acc & (F - F_new <= ftol * F), FTOL,
-                                jnp.where(stalled, STALLED, _RUNNING))))
-        hist = _record(c["hist"], it, ~xstop, F_k, gn_k, x_k)
-        _report(progress, it, F_k, gn_k)
+                                jnp.where(stalled, STALLED, RUNNING))))
+        hist = record(c["hist"], it, ~xstop, F_k, gn_k, x_k)
+        report(progress, it, F_k, gn_k)
         return dict(x=x_k, r=r_k, J=J_k, F=F_k, g=g_k, gn=gn_k, mu=mu_new, nu=nu_new, it=it,
                     reason=reason, hist=hist)
 
@@ -221,7 +221,7 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
         def ls_body(s):
             r_a = res(x + s["a"] * h)
             F_a = 0.5 * (r_a @ r_a)
-            fin = _finite(r_a)
+            fin = all_finite(r_a)
             ok = fin & (F_a <= F + _C1 * s["a"] * slope)
             return dict(i=s["i"] + 1, ok=ok, a=jnp.where(ok, s["a"], 0.5 * s["a"]),
                         r=jnp.where(ok, r_a, s["r"]), F=jnp.where(ok, F_a, s["F"]),
@@ -233,7 +233,7 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
         cand = ~xstop & ls["ok"]
         x_new = x + ls["a"] * h
         J_new = lax.cond(cand, jac, lambda _: J, x_new)
-        acc = cand & _finite(J_new)
+        acc = cand & all_finite(J_new)
         x_k = keep_or(acc, x_new, x)
         r_k = keep_or(acc, ls["r"], r)
         J_k = keep_or(acc, J_new, J)
@@ -248,21 +248,21 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
             xstop, XTOL,
             jnp.where(failed, fail_reason,
                       jnp.where(gn_k <= gtol, GTOL,
-                                jnp.where(F - F_k <= ftol * F, FTOL, _RUNNING))))
-        hist = _record(c["hist"], it, acc, F_k, gn_k, x_k)
-        _report(progress, it, F_k, gn_k)
+                                jnp.where(F - F_k <= ftol * F, FTOL, RUNNING))))
+        hist = record(c["hist"], it, acc, F_k, gn_k, x_k)
+        report(progress, it, F_k, gn_k)
         return dict(x=x_k, r=r_k, J=J_k, F=F_k, g=g_k, gn=gn_k, mu=c["mu"], nu=c["nu"], it=it,
                     reason=reason, hist=hist)
 
     def cond(c):
-        return (c["reason"] == _RUNNING) & (c["it"] < maxiter)
+        return (c["reason"] == RUNNING) & (c["it"] < maxiter)
 
     carry = dict(x=x, r=r0, J=J0, F=F0, g=g0, gn=gn0, mu=jnp.asarray(damping0, x.dtype),
                  nu=jnp.asarray(2.0, x.dtype), it=jnp.zeros((), jnp.int32), reason=reason0,
-                 hist=_init_history(maxiter, x, F0, gn0))
+                 hist=init_history(maxiter, x, F0, gn0))
     c = lax.while_loop(cond, lm_body if method == "lm" else gn_body, carry)
-    _report_final(progress, c["it"], c["F"], c["gn"])
-    history: History = _make_history(c["hist"], unravel, c["it"], c["reason"])
+    report_final(progress, c["it"], c["F"], c["gn"])
+    history: History = make_history(c["hist"], unravel, c["it"], c["reason"])
 
     r, J = c["r"], c["J"]
     m, n = J.shape

@@ -16,7 +16,8 @@ reverse-mode rule).
 
 Every optimiser returns an :class:`OptimizeResult` whose :class:`History` records the
 loss, the gradient norm and the iterate of every iteration, padded with NaN after the
-last one. ``History.reason`` is an integer code; :data:`REASONS` maps it to text.
+last one. ``History.reason`` is an integer code; :data:`REASONS` maps it to text
+(both defined in :mod:`tuning.iterations`, with what the optimisers share).
 
 References:
     D. P. Kingma and J. Ba, "Adam: A method for stochastic optimization", ICLR 2015.
@@ -27,292 +28,48 @@ References:
 from __future__ import annotations
 
 import dataclasses
-import sys
 from collections.abc import Callable
-from typing import Any, TextIO
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax import lax
-from jax.flatten_util import ravel_pytree
 
-Array = jax.Array
-PyTree = Any
+from tuning.iterations import (
+    FTOL,
+    GTOL,
+    LINESEARCH,
+    MAXITER,
+    NONFINITE,
+    REASONS,
+    RUNNING,
+    STALLED,
+    XTOL,
+    Array,
+    History,
+    OptimizeResult,
+    Progress,
+    ProgressPrinter,
+    PyTree,
+    Static,
+    all_finite,
+    check_int,
+    check_tol,
+    flatten,
+    init_history,
+    make_history,
+    print_progress,
+    record,
+    report,
+    report_final,
+    scalar_loss,
+)
+
+__all__ = ["FTOL", "GTOL", "LINESEARCH", "MAXITER", "NONFINITE", "REASONS", "STALLED", "XTOL",
+           "AdamState", "History", "OptimizeResult", "ProgressPrinter", "adam", "adam_init",
+           "adam_update", "lbfgs", "print_progress"]
+
 Schedule = Callable[[Array], Array]
-Progress = Callable[[int, float, float], None]
-
-# ----------------------------------------------------------------------------- reasons
-
-MAXITER = 0
-GTOL = 1
-FTOL = 2
-XTOL = 3
-NONFINITE = 4
-LINESEARCH = 5
-STALLED = 6
-_RUNNING = -1  # internal: the loop has not stopped yet
-
-REASONS: dict[int, str] = {
-    MAXITER: "maxiter",
-    GTOL: "gtol",
-    FTOL: "ftol",
-    XTOL: "xtol",
-    NONFINITE: "non-finite",
-    LINESEARCH: "line search failed",
-    STALLED: "stalled",
-}
-"""Stop-reason code (``History.reason``) -> text.
-
-* ``maxiter``: the iteration budget (``maxiter`` or ``steps``) was used up.
-* ``gtol``: gradient norm ``<= gtol``.
-* ``ftol``: relative decrease of the loss in one iteration ``<= ftol``.
-* ``xtol``: step length ``<= xtol`` relative to the iterate.
-* ``non-finite``: the loss or gradient was NaN/inf at the start, after an Adam step or at
-  every trial point of a line search; the last finite iterate is returned.
-* ``line search failed``: no trial point gave a sufficient decrease.
-* ``stalled``: Levenberg-Marquardt rejected steps until the damping overflowed.
-"""
-
-_CONVERGED_CODES = (GTOL, FTOL, XTOL)
-
-
-# ----------------------------------------------------------------------------- results
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class History:
-    """Per-iteration record of an optimisation; row 0 is the starting point.
-
-    Attributes:
-        loss: (maxiter+1,) loss after each iteration (row 0: at ``x0``); NaN after
-            row ``n_iterations``.
-        grad_norm: (maxiter+1,) Euclidean norm of the gradient of the flattened
-            parameters, same layout as ``loss``.
-        params: the iterates, a PyTree like ``x0`` whose leaves have a leading axis of
-            length maxiter+1; entries after row ``n_iterations`` are NaN.
-        n_iterations: () int, number of completed iterations (accepted steps for Adam,
-            L-BFGS and Gauss-Newton; trial steps, accepted or rejected, for
-            Levenberg-Marquardt).
-        converged: () bool, True when a tolerance (gtol, ftol or xtol) stopped the run.
-        reason: () int, stop-reason code, see :data:`REASONS`.
-    """
-
-    loss: Array
-    grad_norm: Array
-    params: PyTree
-    n_iterations: Array
-    converged: Array
-    reason: Array
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class OptimizeResult:
-    """Outcome of an optimisation.
-
-    Attributes:
-        params: the final iterate, a PyTree like ``x0`` (always finite if ``x0`` was).
-        loss: () loss at ``params``.
-        grad_norm: () Euclidean norm of the gradient at ``params``.
-        history: :class:`History` of the run.
-        aux: auxiliary output of ``fun`` at ``params`` (``adam(..., has_aux=True)``),
-            else None.
-    """
-
-    params: PyTree
-    loss: Array
-    grad_norm: Array
-    history: History
-    aux: Any = None
-
-    @property
-    def success(self) -> bool:
-        """True when a tolerance criterion stopped the run (concrete results only)."""
-        return bool(self.history.converged)
-
-    @property
-    def message(self) -> str:
-        """Stop reason as text, ``REASONS[history.reason]`` (concrete results only)."""
-        return REASONS[int(self.history.reason)]
-
-
-# ----------------------------------------------------------------------------- progress
-
-
-class ProgressPrinter:
-    """Progress callback that keeps one live status line on a text stream.
-
-    On a terminal each call rewrites the line (carriage return, no newline), e.g.
-    ``iter   12  loss 1.234e-02  |g| 3.4e-05``; on anything else (a log file, a pipe, a
-    notebook's captured stream) each call writes its own line. :meth:`finish`, which
-    the optimisers call once after their loop, writes the final state unless it is
-    already the last line, and ends the live line with a newline.
-
-    Args:
-        stream: text stream; None means ``sys.stderr`` (looked up at each call).
-        every: write only every ``every``-th iteration (the final line always).
-    """
-
-    def __init__(self, stream: TextIO | None = None, every: int = 1) -> None:
-        if every < 1:
-            raise ValueError(f"every must be >= 1, got {every}")
-        self.stream = stream
-        self.every = int(every)
-        self._width = 0
-        self._last: tuple | None = None  # what the last write showed
-
-    def _stream(self) -> TextIO:
-        return sys.stderr if self.stream is None else self.stream
-
-    def _write(self, iteration: int, loss: float, grad_norm: float, final: bool) -> None:
-        stream = self._stream()
-        live = bool(getattr(stream, "isatty", lambda: False)())
-        line = f"iter {iteration:4d}  loss {loss:.3e}  |g| {grad_norm:.1e}"
-        if live:
-            pad = " " * max(0, self._width - len(line))
-            self._width = 0 if final else len(line)
-            stream.write("\r" + line + pad + ("\n" if final else ""))
-        else:
-            stream.write(line + "\n")
-        self._last = (iteration, loss, grad_norm)
-        stream.flush()
-
-    def __call__(self, iteration: int, loss: float, grad_norm: float) -> None:
-        if iteration % self.every == 0:
-            self._write(iteration, loss, grad_norm, False)
-
-    def finish(self, iteration: int, loss: float, grad_norm: float) -> None:
-        """Write the final line (once) and end the live line."""
-        if self._last == (iteration, loss, grad_norm):
-            stream = self._stream()
-            if self._width:  # a live line is open: close it
-                stream.write("\n")
-                stream.flush()
-            self._width = 0
-            return
-        self._write(iteration, loss, grad_norm, True)
-
-
-print_progress = ProgressPrinter()
-"""Ready-made :class:`ProgressPrinter` on stderr: pass ``progress=print_progress``."""
-
-
-def _report(progress: Progress | None, iteration: Array, loss: Array, gnorm: Array) -> None:
-    """Call ``progress(int, float, float)`` from inside traced code (no-op for None)."""
-    if progress is None:
-        return
-
-    def host(i, f, g):
-        progress(int(i), float(f), float(g))
-
-    jax.debug.callback(host, iteration, loss, gnorm)
-
-
-def _report_final(progress: Progress | None, iteration: Array, loss: Array,
-                  gnorm: Array) -> None:
-    """Call ``progress.finish(...)`` after the loop when the callback defines it."""
-    finish = getattr(progress, "finish", None)
-    if finish is None:
-        return
-
-    def host(i, f, g):
-        finish(int(i), float(f), float(g))
-
-    jax.debug.callback(host, iteration, loss, gnorm)
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-class _Static:
-    """Hashable-by-identity wrapper, so any callable can be a static ``jax.jit`` argument.
-
-    The jit cache holds the wrapper, hence the callable, so its ``id`` cannot be reused
-    by another object while the cache entry lives.
-    """
-
-    __slots__ = ("value",)
-
-    def __init__(self, value: Any) -> None:
-        self.value = value
-
-    def __hash__(self) -> int:
-        return id(self.value)
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, _Static) and other.value is self.value
-
-
-def _as_float_tree(tree: PyTree) -> PyTree:
-    """Leaves as JAX arrays; integer/bool leaves become the default float dtype."""
-
-    def leaf(a):
-        a = jnp.asarray(a)
-        if not jnp.issubdtype(a.dtype, jnp.inexact):
-            a = a.astype(jnp.result_type(float))
-        if jnp.issubdtype(a.dtype, jnp.complexfloating):
-            raise TypeError("complex parameters are not supported")
-        return a
-
-    return jax.tree_util.tree_map(leaf, tree)
-
-
-def _flatten(x0: PyTree) -> tuple[Array, Callable[[Array], PyTree]]:
-    """Flatten ``x0`` to a float vector (n,) and return it with its inverse."""
-    flat, unravel = ravel_pytree(_as_float_tree(x0))
-    return flat, unravel
-
-
-def _scalar_loss(value: Any) -> Array:
-    loss = jnp.asarray(value)
-    if loss.shape != ():
-        raise ValueError(f"the objective must return a scalar, got shape {loss.shape}")
-    return loss
-
-
-def _finite(*arrays: Array) -> Array:
-    """() bool, all entries of all arrays finite."""
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
-
-
-def _init_history(maxiter: int, x0: Array, f0: Array, g0norm: Array):
-    """NaN-filled history buffers with row 0 set: (loss, grad_norm, params) of shapes
-    (maxiter+1,), (maxiter+1,), (maxiter+1, n)."""
-    nan = jnp.nan
-    loss_h = jnp.full((maxiter + 1,), nan, f0.dtype).at[0].set(f0)
-    gn_h = jnp.full((maxiter + 1,), nan, f0.dtype).at[0].set(g0norm)
-    x_h = jnp.full((maxiter + 1, x0.size), nan, x0.dtype).at[0].set(x0)
-    return loss_h, gn_h, x_h
-
-
-def _record(hist, index: Array, ok: Array, f: Array, gnorm: Array, x: Array):
-    """Write row ``index`` of the history buffers when ``ok`` (else leave them)."""
-    loss_h, gn_h, x_h = hist
-    idx = jnp.where(ok, index, loss_h.shape[0])  # out of bounds -> dropped
-    return (loss_h.at[idx].set(f, mode="drop"), gn_h.at[idx].set(gnorm, mode="drop"),
-            x_h.at[idx].set(x, mode="drop"))
-
-
-def _make_history(hist, unravel, n_iterations: Array, reason: Array) -> History:
-    loss_h, gn_h, x_h = hist
-    reason = jnp.where(reason == _RUNNING, MAXITER, reason).astype(jnp.int32)
-    converged = jnp.isin(reason, jnp.asarray(_CONVERGED_CODES))
-    return History(loss=loss_h, grad_norm=gn_h, params=jax.vmap(unravel)(x_h),
-                   n_iterations=n_iterations.astype(jnp.int32), converged=converged,
-                   reason=reason)
-
-
-def _check_int(name: str, value: int, minimum: int) -> int:
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_tol(name: str, value: float) -> None:
-    if isinstance(value, (int, float)) and not value >= 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-
 
 # ----------------------------------------------------------------------------- Adam
 
@@ -426,11 +183,11 @@ def adam(fun: Callable[[PyTree], Any], x0: PyTree, *, steps: int,
     Returns:
         :class:`OptimizeResult`; ``reason`` is ``"maxiter"`` when all steps ran.
     """
-    steps = _check_int("steps", steps, 0)
-    _check_tol("gtol", gtol)
-    schedule = _Static(learning_rate) if callable(learning_rate) else None
+    steps = check_int("steps", steps, 0)
+    check_tol("gtol", gtol)
+    schedule = Static(learning_rate) if callable(learning_rate) else None
     lr_value = 0.0 if callable(learning_rate) else learning_rate
-    return _adam_jit(_Static(fun), _Static(progress), schedule, x0, lr_value, b1, b2, eps,
+    return _adam_jit(Static(fun), Static(progress), schedule, x0, lr_value, b1, b2, eps,
                      gtol, steps=steps, has_aux=bool(has_aux))
 
 
@@ -438,52 +195,52 @@ def _adam_impl(fun_s, progress_s, schedule_s, x0, lr_value, b1, b2, eps, gtol, *
                has_aux):
     fun, progress = fun_s.value, progress_s.value
     lr = schedule_s.value if schedule_s is not None else lr_value
-    x, unravel = _flatten(x0)
+    x, unravel = flatten(x0)
 
     def value_and_grad(xf):
         def f(v):
             out = fun(unravel(v))
             if has_aux:
-                return _scalar_loss(out[0]), out[1]
-            return _scalar_loss(out), None
+                return scalar_loss(out[0]), out[1]
+            return scalar_loss(out), None
 
         (loss, aux), grad = jax.value_and_grad(f, has_aux=True)(xf)
         return loss, aux, grad
 
     f0, aux0, g0 = value_and_grad(x)
     gn0 = jnp.linalg.norm(g0)
-    ok0 = _finite(f0, g0)
-    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, _RUNNING))
-    hist0 = _init_history(steps, x, f0, gn0)
-    _report(progress, jnp.asarray(0), f0, gn0)
+    ok0 = all_finite(f0, g0)
+    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
+    hist0 = init_history(steps, x, f0, gn0)
+    report(progress, jnp.asarray(0), f0, gn0)
 
     def cond(c):
-        return (c["reason"] == _RUNNING) & (c["it"] < steps)
+        return (c["reason"] == RUNNING) & (c["it"] < steps)
 
     def body(c):
         x_new, st_new = adam_update(c["g"], c["state"], c["x"], lr, b1, b2, eps)
         f_new, aux_new, g_new = value_and_grad(x_new)
         gn_new = jnp.linalg.norm(g_new)
-        ok = _finite(f_new, g_new, x_new)
+        ok = all_finite(f_new, g_new, x_new)
         it = c["it"] + ok.astype(c["it"].dtype)
 
         def pick(new, old):
             return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
 
-        reason = jnp.where(~ok, NONFINITE, jnp.where(gn_new <= gtol, GTOL, _RUNNING))
-        hist = _record(c["hist"], it, ok, f_new, gn_new, x_new)
+        reason = jnp.where(~ok, NONFINITE, jnp.where(gn_new <= gtol, GTOL, RUNNING))
+        hist = record(c["hist"], it, ok, f_new, gn_new, x_new)
         out = dict(x=pick(x_new, c["x"]), state=pick(st_new, c["state"]),
                    f=pick(f_new, c["f"]), aux=pick(aux_new, c["aux"]),
                    g=pick(g_new, c["g"]), gn=pick(gn_new, c["gn"]), it=it, reason=reason,
                    hist=hist)
-        _report(progress, it, out["f"], out["gn"])
+        report(progress, it, out["f"], out["gn"])
         return out
 
     carry = dict(x=x, state=adam_init(x), f=f0, aux=aux0, g=g0, gn=gn0,
                  it=jnp.zeros((), jnp.int32), reason=reason0, hist=hist0)
     c = lax.while_loop(cond, body, carry)
-    _report_final(progress, c["it"], c["f"], c["gn"])
-    history = _make_history(c["hist"], unravel, c["it"], c["reason"])
+    report_final(progress, c["it"], c["f"], c["gn"])
+    history = make_history(c["hist"], unravel, c["it"], c["reason"])
     return OptimizeResult(params=unravel(c["x"]), loss=c["f"], grad_norm=c["gn"],
                           history=history, aux=c["aux"] if has_aux else None)
 
@@ -540,7 +297,7 @@ def _wolfe_search(vg, x, f0, g0, d, a0, max_evals):
                       _cubic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"], c["d_hi"]))
         f_a, g_a = vg(x + a * d)
         dp = g_a @ d
-        fin = _finite(f_a, g_a)
+        fin = all_finite(f_a, g_a)
         armijo = fin & (f_a <= f0 + _C1 * a * d0)
         curv = fin & (jnp.abs(dp) <= -_C2 * d0)
         wolfe = armijo & curv
@@ -607,7 +364,7 @@ def _armijo_search(vg, x, f0, g0, d, a0, max_evals):
     def body(c):
         a = c["a"]
         f_a, g_a = vg(x + a * d)
-        fin = _finite(f_a, g_a)
+        fin = all_finite(f_a, g_a)
         ok = fin & (f_a <= f0 + _C1 * a * d0)
         a_q = -d0 * a * a / (2.0 * (f_a - f0 - d0 * a))
         a_next = jnp.where(fin & jnp.isfinite(a_q), jnp.clip(a_q, 0.1 * a, 0.5 * a), 0.5 * a)
@@ -697,36 +454,36 @@ def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memor
     Returns:
         :class:`OptimizeResult`.
     """
-    maxiter = _check_int("maxiter", maxiter, 0)
-    memory = _check_int("memory", memory, 1)
-    max_linesearch = _check_int("max_linesearch", max_linesearch, 1)
+    maxiter = check_int("maxiter", maxiter, 0)
+    memory = check_int("memory", memory, 1)
+    max_linesearch = check_int("max_linesearch", max_linesearch, 1)
     if line_search not in ("wolfe", "armijo"):
         raise ValueError(f"line_search must be 'wolfe' or 'armijo', got {line_search!r}")
     for name, tol in (("gtol", gtol), ("ftol", ftol), ("xtol", xtol)):
-        _check_tol(name, tol)
-    return _lbfgs_jit(_Static(fun), _Static(progress), x0, gtol, ftol, xtol, maxiter=maxiter,
+        check_tol(name, tol)
+    return _lbfgs_jit(Static(fun), Static(progress), x0, gtol, ftol, xtol, maxiter=maxiter,
                       memory=memory, line_search=line_search, max_linesearch=max_linesearch)
 
 
 def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, *, maxiter, memory, line_search,
                 max_linesearch):
     fun, progress = fun_s.value, progress_s.value
-    x, unravel = _flatten(x0)
+    x, unravel = flatten(x0)
     n = x.size
     dtype = x.dtype
 
     def vg(xf):
-        return jax.value_and_grad(lambda v: _scalar_loss(fun(unravel(v))))(xf)
+        return jax.value_and_grad(lambda v: scalar_loss(fun(unravel(v))))(xf)
 
     search = _wolfe_search if line_search == "wolfe" else _armijo_search
     f0, g0 = vg(x)
     gn0 = jnp.linalg.norm(g0)
-    ok0 = _finite(f0, g0)
-    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, _RUNNING))
-    _report(progress, jnp.asarray(0), f0, gn0)
+    ok0 = all_finite(f0, g0)
+    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
+    report(progress, jnp.asarray(0), f0, gn0)
 
     def cond(c):
-        return (c["reason"] == _RUNNING) & (c["it"] < maxiter)
+        return (c["reason"] == RUNNING) & (c["it"] < maxiter)
 
     def body(c):
         x, f, g, gn = c["x"], c["f"], c["g"], c["gn"]
@@ -761,22 +518,22 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, *, maxiter, memory, lin
         reason = jnp.where(
             ~ok, jnp.where(any_finite, LINESEARCH, NONFINITE),
             jnp.where(gn_new <= gtol, GTOL,
-                      jnp.where(f_tol, FTOL, jnp.where(x_tol, XTOL, _RUNNING))))
-        hist = _record(c["hist"], it, ok, f_new, gn_new, x_new)
+                      jnp.where(f_tol, FTOL, jnp.where(x_tol, XTOL, RUNNING))))
+        hist = record(c["hist"], it, ok, f_new, gn_new, x_new)
         out = dict(x=jnp.where(ok, x_new, x), f=jnp.where(ok, f_new, f),
                    g=jnp.where(ok, g_new, g), gn=jnp.where(ok, gn_new, gn), S=S, Y=Y, rho=rho,
                    k=k, head=head, it=it, reason=reason, hist=hist)
-        _report(progress, it, out["f"], out["gn"])
+        report(progress, it, out["f"], out["gn"])
         return out
 
     carry = dict(x=x, f=f0, g=g0, gn=gn0, S=jnp.zeros((memory, n), dtype),
                  Y=jnp.zeros((memory, n), dtype), rho=jnp.zeros((memory,), dtype),
                  k=jnp.zeros((), jnp.int32), head=jnp.zeros((), jnp.int32),
                  it=jnp.zeros((), jnp.int32), reason=reason0,
-                 hist=_init_history(maxiter, x, f0, gn0))
+                 hist=init_history(maxiter, x, f0, gn0))
     c = lax.while_loop(cond, body, carry)
-    _report_final(progress, c["it"], c["f"], c["gn"])
-    history = _make_history(c["hist"], unravel, c["it"], c["reason"])
+    report_final(progress, c["it"], c["f"], c["gn"])
+    history = make_history(c["hist"], unravel, c["it"], c["reason"])
     return OptimizeResult(params=unravel(c["x"]), loss=c["f"], grad_norm=c["gn"],
                           history=history)
 

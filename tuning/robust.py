@@ -38,7 +38,6 @@ import math
 import time
 from collections.abc import Sequence
 from functools import partial
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -48,15 +47,14 @@ from jax.sharding import PartitionSpec as P
 
 from towjax import montecarlo as mc
 from towjax.errors import ConfigError
-from towjax.files import write_csv, write_json
 from towjax.results import OK
 from tuning import paths
-from tuning.controller_tuning import GAIN_PATHS, Targets, gains_for_config, tracking_objective
+from tuning.controller_tuning import GAIN_PATHS, Targets, tracking_objective
 from tuning.optimizers import ProgressPrinter, adam_init, adam_update
 from tuning.scenario import Scenario
 
 __all__ = ["RobustResult", "TrackingCost", "comparison_table", "heldout_statistics",
-           "is_outlier", "risk_measure", "robust_tune", "run_robust_cli"]
+           "is_outlier", "risk_measure", "robust_tune"]
 
 
 def risk_measure(costs: jax.Array, ok: jax.Array, risk: str = "mean",
@@ -329,72 +327,3 @@ def comparison_table(before: dict, after: dict, names: Sequence[str] = REPORTED)
     return "\n".join("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w)
                                       for i, (c, w) in enumerate(zip(r, widths, strict=True)))
                      for r in [head, *rows])
-
-
-def run_robust_cli(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32,
-                   iterations: int = 15, *, risk: str = "mean", alpha: float = 0.9,
-                   learning_rate: float = 0.05, seed: int = 0, max_current_speed: float = 0.5,
-                   progress: bool = True) -> int:
-    """Robust tuning with file outputs (for ``towjax tune --robust``); returns 0.
-
-    ``cfg_or_scenario``: a :class:`~towjax.config.RunConfig` with a fuzzy ``[controller]``
-    (its current section chooses the distribution, as for ``towjax montecarlo``:
-    :func:`towjax.montecarlo.distribution_for_config`) or a
-    :class:`~tuning.scenario.Scenario` (the default distribution). Writes to ``out_dir``:
-    ``summary.json`` (``before``/``after``: held-out statistics of every metric and of the
-    tracking cost; gains before/after, also in the config's units; the training
-    history; settings), ``heldout_before.csv``/``heldout_after.csv`` (one row per
-    held-out scenario), ``loss_history.png`` and ``heldout_histograms.png``; prints the
-    comparison table on stdout.
-    """
-    import sys
-
-
-    if isinstance(cfg_or_scenario, Scenario):
-        scenario = cfg_or_scenario
-        distribution, passes = mc.default_distribution(), 1
-        what = "default random current"
-    else:
-        scenario = Scenario.from_config(cfg_or_scenario)
-        distribution, passes, what = mc.distribution_for_config(
-            cfg_or_scenario, max_current_speed=max_current_speed)
-    sys.stderr.write(f"towjax: robust tuning ({risk}{'' if risk == 'mean' else f' {alpha:g}'}) "
-                     f"over {what}: {iterations} iterations of {n_train} fresh scenarios, "
-                     f"{n_heldout} held out; N = {scenario.system.cable.n_segments}, t_end = "
-                     f"{scenario.t_end:g} s\n")
-    res = robust_tune(scenario, distribution=distribution, n_train=n_train,
-                      n_heldout=n_heldout, iterations=iterations, learning_rate=learning_rate,
-                      risk=risk, alpha=alpha, seed=seed, steady_passes=passes,
-                      progress=progress)
-    before = heldout_statistics(res.heldout_before, alpha)
-    after = heldout_statistics(res.heldout_after, alpha)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = {"method": "robust", "distribution": what, "settings": res.settings,
-               "before": before, "after": after,
-               "gains_before": gains_for_config(res.before),
-               "gains_after": gains_for_config(res.after),
-               "gains_before_raw": res.before, "gains_after_raw": res.after,
-               "loss_history": res.loss_history, "grad_norm_history": res.grad_norm_history,
-               "skipped_iterations": res.skipped, "wall_s": res.wall_s}
-    write_json(out / "summary.json", summary)
-    write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
-    write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
-    from towjax.plotting import plot_metric_histograms, pyplot, save_figure
-
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
-    ax.plot(np.arange(len(res.loss_history)), res.loss_history, "o-", ms=3)
-    ax.set_xlabel("iteration (fresh batch each)")
-    ax.set_ylabel(f"training {risk} tracking cost")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3, which="both")
-    save_figure(fig, out / "loss_history.png", close=True)
-    fig = plot_metric_histograms([res.heldout_before.metrics, res.heldout_after.metrics],
-                                 [k for k in REPORTED if k in res.heldout_after.metrics],
-                                 labels=("before", "after"),
-                                 title=f"held-out scenarios ({n_heldout})", bins=20)
-    save_figure(fig, out / "heldout_histograms.png", close=True)
-    print(f"Robust tuning, held-out statistics ({n_heldout} scenarios) -> {out}")
-    print(comparison_table(before, after))
-    return 0

@@ -15,10 +15,12 @@ import numpy as np
 
 from towjax import presets
 from towjax.errors import ConfigError
+from towjax.paper import commanded_depth, loop_limit_deg, metrics_window_start, paper_metrics
 from towjax.results import Results
 from towjax.schemes import BoxScheme, Scheme
+from towjax.simulation import simulate
 from towjax.solver import NewtonOptions
-from towjax.steady import SteadyState
+from towjax.steady import SteadyState, steady_state
 from towjax.system import TowSystem
 from towjax.trajectory import Trajectory, closed_loop_run
 
@@ -58,8 +60,6 @@ class Scenario:
     @classmethod
     def from_config(cls, cfg, t_end: float | None = None) -> "Scenario":
         """From a :class:`~towjax.config.RunConfig` with a ``[controller]``."""
-        from towjax.paper import metrics_window_start
-
         if cfg.loop is None:
             raise ConfigError("controller", None, "the configuration has no [controller] "
                               '(type "fuzzy"): there is nothing to tune')
@@ -92,10 +92,6 @@ class Scenario:
                  progress: bool = False) -> tuple[Results, np.ndarray, dict]:
         """Full run at the Python edge (:func:`towjax.simulate`): results, commanded depth
         and the metrics of ``towjax paper``'s summary (raises if a step fails)."""
-        from towjax.paper import commanded_depth, loop_limit_deg, paper_metrics
-        from towjax.simulation import simulate
-        from towjax.steady import steady_state
-
         system = self.system if system is None else system
         loop = self.loop if params is None else dataclasses.replace(self.loop, params=params)
         ss = steady_state(system, scheme=self.scheme, inputs=self.inputs)

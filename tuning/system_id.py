@@ -10,14 +10,12 @@ the whole run (2 parameters: 2 tangents; each Newton solve differentiated
 implicitly, the steady state moving with the parameters). Parameters are
 relative log-factors, x = log(p / p_nominal).
 
-Run ``python -m tuning.system_id`` or ``towjax tune CONFIG --demo sysid --out DIR``.
+Run ``towjax tune CONFIG --demo sysid --out DIR``.
 """
 
-import argparse
 import dataclasses
 import json
 import time
-from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -119,24 +117,3 @@ def demo(out: Path | None = None, *, perturbation: dict | None = None, seed: int
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tuning.system_id",
-                                 description="Recover Cdn and displaced volume from noisy "
-                                 "synthetic measurements (docs/design-studies.md).")
-    ap.add_argument("--out", metavar="DIR", default=None)
-    ap.add_argument("--segments", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    s = demo(None if args.out is None else Path(args.out), seed=args.seed,
-             experiment=Experiment(n_segments=args.segments))
-    for k in ID_PATHS:
-        err, sd = 100 * s["relative_error"][k], 100 * s["relative_std"][k]
-        print(f"{k:18s} truth {s['truth'][k]:.6g}  estimate {s['estimate'][k]:.6g}  "
-              f"error {err:+.3f} %  (1 sd {sd:.3f} %)")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

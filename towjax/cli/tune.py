@@ -1,9 +1,11 @@
-"""``towjax tune CONFIG --out DIR``: the design demonstrations from the command line.
+"""``towjax tune CONFIG --out DIR``: the design studies of :mod:`tuning` from the command
+line.
 
 - ``--demo controller`` (default): :mod:`tuning.controller_tuning`;
 - ``--demo codesign``: :mod:`tuning.codesign`;
 - ``--demo sysid``: :mod:`tuning.system_id` (the config is not used beyond N);
-- ``--robust``: :mod:`tuning.robust` (gains for the expected cost over random currents).
+- ``--robust``: :mod:`tuning.robust` (gains for the expected cost over random currents;
+  :func:`write_robust`).
 
 Writes ``DIR/tuned.toml`` (the input configuration with the tuned values: ``towjax
 paper --config`` and ``towjax run`` accept it), ``DIR/loss_history.png``,
@@ -11,62 +13,39 @@ paper --config`` and ``towjax run`` accept it), ``DIR/loss_history.png``,
 the metric keys of ``towjax paper``'s summary (paper-exact controller) and the wall time.
 """
 
+import argparse
 import copy
-import json
-import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from towjax.config import config_from_dict, dump_toml, read_toml
+from towjax import montecarlo as mc
+from towjax.cli.common import config_data, info, output_dir
+from towjax.config import config_from_dict, distribution_for_config, dump_toml, fin_tables
 from towjax.errors import ConfigError
-
-
-def _info(message: str) -> None:
-    sys.stderr.write(f"towjax: {message}\n")
-    sys.stderr.flush()
-
-
-def _config_data(args) -> dict:
-    data = read_toml(args.config)
-    if args.segments is not None:
-        if args.segments < 2:
-            raise ConfigError("--segments", args.segments, "must be an integer >= 2")
-        data.setdefault("cable", {})["n_segments"] = int(args.segments)
-    if args.t_end is not None:
-        if not (math.isfinite(args.t_end) and args.t_end > 0):
-            raise ConfigError("--t-end", args.t_end, "must be a finite number > 0")
-        data.setdefault("simulation", {})["t_end"] = float(args.t_end)
-    return data
+from towjax.files import write_csv, write_json
+from towjax.plotting import plot_metric_histograms, pyplot, save_figure
+from tuning.codesign import codesign, designed
+from tuning.controller_tuning import apply_gains, gains_for_config, tune_controller
+from tuning.robust import REPORTED, comparison_table, heldout_statistics, robust_tune
+from tuning.scenario import Scenario
+from tuning.system_id import Experiment, demo
 
 
 def _plot_history(hist: np.ndarray, path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = pyplot().subplots(figsize=(6, 3.6), layout="constrained")
     ax.semilogy(np.arange(len(hist)), hist, "o-", ms=3)
     ax.set_xlabel("iteration")
     ax.set_ylabel("objective")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120, close=True)
 
 
 def _plot_before_after(runs: dict, path: Path, start_s: float) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, axes = pyplot().subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained")
     for label, (res, cmd) in runs.items():
         axes[0].plot(res.t, res.depth - cmd, lw=1.0, label=label)
         axes[1].plot(res.t, res.extra["pitch_deg"], lw=1.0, label=label)
@@ -80,26 +59,11 @@ def _plot_before_after(runs: dict, path: Path, start_s: float) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("time t (s)  (paper-exact controller)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _fin_tables(vehicle) -> list[dict]:
-    return [{"name": f.name, "chord": float(f.chord), "span": float(f.span),
-             "position": np.asarray(f.position, dtype=float).tolist(),
-             "orientation": f.orientation, "movable": bool(f.movable),
-             "thickness_ratio": float(f.thickness_ratio),
-             "lift_effectiveness": float(f.lift_effectiveness), "cd0": float(f.cd0),
-             "oswald": float(f.oswald), "stall_angle_deg": math.degrees(float(f.stall_angle))}
-            for f in vehicle.fins]
+    save_figure(fig, path, dpi=110, close=True)
 
 
 def cmd_tune(args) -> int:
     """Entry point of ``towjax tune`` (see the module docstring)."""
-    from tuning.controller_tuning import gains_for_config
-
-    out = Path(args.out)
     if args.maxiter is not None and args.maxiter < 1:
         raise ConfigError("--maxiter", args.maxiter, "must be an integer >= 1")
     if args.robust:  # checked before the configuration is built
@@ -109,30 +73,26 @@ def cmd_tune(args) -> int:
                 raise ConfigError("--" + name.replace("_", "-"), v, "must be an integer >= 1")
         if not 0.0 < args.alpha < 1.0:
             raise ConfigError("--alpha", args.alpha, "must be in (0, 1)")
-    data = _config_data(args)
+    data = config_data(args.config, args.segments, args.t_end)
+    out = output_dir(args.out)
     cfg = config_from_dict(data, source=args.config)
     if args.robust:
-        from tuning.robust import run_robust_cli
-
-        return run_robust_cli(cfg, out, n_train=args.n_train, n_heldout=args.n_heldout,
+        return write_robust(cfg, out, n_train=args.n_train, n_heldout=args.n_heldout,
                               iterations=args.maxiter or 12, risk=args.risk,
                               alpha=args.alpha, seed=args.seed,
                               progress=not args.no_progress)
     if args.demo == "sysid":
-        from tuning.system_id import Experiment, demo
-
-        n = cfg.system.cable.n_segments if args.segments is None else args.segments
+        n = cfg.system.cable.n_segments
         t0 = time.perf_counter()
         s = demo(out, experiment=Experiment(n_segments=n), maxiter=args.maxiter or 10,
-                 progress=not args.no_progress)
+                 seed=args.seed, progress=not args.no_progress)
         s["wall_s"] = time.perf_counter() - t0
-        (out / "summary.json").write_text(json.dumps(s, indent=2))
+        write_json(out / "summary.json", s)
         for k in s["parameters"]:
+            err, sd = 100 * s["relative_error"][k], 100 * s["relative_std"][k]
             print(f"{k:18s} truth {s['truth'][k]:.6g}  estimate {s['estimate'][k]:.6g}  "
-                  f"error {100 * s['relative_error'][k]:+.3f} %")
+                  f"error {err:+.3f} %  (1 sd {sd:.3f} %)")
         return 0
-
-    from tuning.scenario import Scenario
 
     t_start = time.perf_counter()
     scenario = Scenario.from_config(cfg)
@@ -142,15 +102,13 @@ def cmd_tune(args) -> int:
                           '(controller.type = "fuzzy")')
     mode = p0.mode
     exact = scenario.with_controller_mode("exact")
-    _info(f"{args.demo} demonstration on {args.config}: N = {cfg.system.cable.n_segments}, "
+    info(f"{args.demo} demonstration on {args.config}: N = {cfg.system.cable.n_segments}, "
           f"t_end = {scenario.t_end:g} s, metrics from {scenario.t_from:g} s")
-    _info("before: paper-exact run with the configured gains")
+    info("before: paper-exact run with the configured gains")
     res0, cmd0, before = exact.evaluate(progress=not args.no_progress)
     tuned: dict[str, Any] = copy.deepcopy(data)
     if args.demo == "controller":
-        from tuning.controller_tuning import apply_gains, tune_controller
-
-        _info("tuning the smooth controller's gains (L-BFGS, gradients through whole runs)")
+        info("tuning the smooth controller's gains (L-BFGS, gradients through whole runs)")
         tr = tune_controller(scenario, maxiter=args.maxiter or 15,
                              progress=not args.no_progress)
         params1 = apply_gains(exact.loop.params, tr.after)
@@ -162,9 +120,7 @@ def cmd_tune(args) -> int:
         tuned.setdefault("controller", {}).update(gains_for_config(tr.after))
         hist = tr.loss_history
     else:  # codesign
-        from tuning.codesign import codesign, designed
-
-        _info("co-design of gains and main wing (L-BFGS; trim solved inside the objective)")
+        info("co-design of gains and main wing (L-BFGS; trim solved inside the objective)")
         cd = codesign(scenario, maxiter=args.maxiter or 20, progress=not args.no_progress)
         final = designed(exact, cd.after)
         params1 = final.loop.params
@@ -177,11 +133,11 @@ def cmd_tune(args) -> int:
                  "iterations": int(cd.result.history.n_iterations),
                  "optimizer_message": cd.result.message}
         tuned.setdefault("controller", {}).update(gains_for_config(gains))
-        tuned["body"] = {**tuned.get("body", {}), "fin": _fin_tables(final.system.terminal)}
+        tuned["body"] = {**tuned.get("body", {}), "fin": fin_tables(final.system.terminal)}
         d = np.degrees(np.asarray(final.inputs))
         tuned["controls"] = {"delta_main_deg": float(d[0]), "delta_tail_deg": float(d[1])}
         hist = cd.loss_history
-    _info("after: paper-exact run with the tuned values")
+    info("after: paper-exact run with the tuned values")
     res1, cmd1, after = final.evaluate(params=params1, progress=not args.no_progress)
     if args.demo == "controller":  # the tuned (smooth) controller itself, before and after
         smooth = scenario.with_controller_mode("smooth")
@@ -189,7 +145,6 @@ def cmd_tune(args) -> int:
         extra["after_smooth"] = smooth.evaluate(
             params=apply_gains(smooth.loop.params, tr.after), progress=False)[2]
     tuned.setdefault("controller", {})["mode"] = mode
-    out.mkdir(parents=True, exist_ok=True)
     (out / "tuned.toml").write_text(f"# towjax tune --demo {args.demo} of {args.config}\n"
                                     + dump_toml(tuned))
     _plot_history(hist, out / "loss_history.png", f"towjax tune: {args.demo}")
@@ -198,7 +153,7 @@ def cmd_tune(args) -> int:
     summary = {"demo": args.demo, "config": str(args.config), "before": before, "after": after,
                "loss_history": [float(x) for x in hist], **extra,
                "wall_s": time.perf_counter() - t_start}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     keys = ("depth_rms_error_m", "depth_max_error_m", "pitch_max_abs_deg",
             "time_at_deflection_limit_frac")
     print(f"{'metric':32s} {'before':>10s} {'after':>10s}")
@@ -208,7 +163,69 @@ def cmd_tune(args) -> int:
     return 0
 
 
-def add_parser(sub) -> None:
+def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32,
+                   iterations: int = 15, *, risk: str = "mean", alpha: float = 0.9,
+                   learning_rate: float = 0.05, seed: int = 0, max_current_speed: float = 0.5,
+                   progress: bool = True) -> int:
+    """``towjax tune --robust``: :func:`tuning.robust.robust_tune` with file outputs; 0.
+
+    ``cfg_or_scenario``: a :class:`~towjax.config.RunConfig` with a fuzzy ``[controller]``
+    (its current section chooses the distribution, as for ``towjax montecarlo``:
+    :func:`towjax.config.distribution_for_config`) or a
+    :class:`~tuning.scenario.Scenario` (the default distribution). Writes to ``out_dir``:
+    ``summary.json`` (``before``/``after``: held-out statistics of every metric and of the
+    tracking cost; gains before/after, also in the config's units; the training
+    history; settings), ``heldout_before.csv``/``heldout_after.csv`` (one row per
+    held-out scenario), ``loss_history.png`` and ``heldout_histograms.png``; prints the
+    comparison table on stdout.
+    """
+    if isinstance(cfg_or_scenario, Scenario):
+        scenario = cfg_or_scenario
+        distribution, passes = mc.default_distribution(), 1
+        what = "default random current"
+    else:
+        scenario = Scenario.from_config(cfg_or_scenario)
+        distribution, passes, what = distribution_for_config(
+            cfg_or_scenario, max_current_speed=max_current_speed)
+    info(f"robust tuning ({risk}{'' if risk == 'mean' else f' {alpha:g}'}) "
+                     f"over {what}: {iterations} iterations of {n_train} fresh scenarios, "
+                     f"{n_heldout} held out; N = {scenario.system.cable.n_segments}, t_end = "
+                     f"{scenario.t_end:g} s")
+    res = robust_tune(scenario, distribution=distribution, n_train=n_train,
+                      n_heldout=n_heldout, iterations=iterations, learning_rate=learning_rate,
+                      risk=risk, alpha=alpha, seed=seed, steady_passes=passes,
+                      progress=progress)
+    before = heldout_statistics(res.heldout_before, alpha)
+    after = heldout_statistics(res.heldout_after, alpha)
+    out = output_dir(out_dir)
+    summary = {"method": "robust", "distribution": what, "settings": res.settings,
+               "before": before, "after": after,
+               "gains_before": gains_for_config(res.before),
+               "gains_after": gains_for_config(res.after),
+               "gains_before_raw": res.before, "gains_after_raw": res.after,
+               "loss_history": res.loss_history, "grad_norm_history": res.grad_norm_history,
+               "skipped_iterations": res.skipped, "wall_s": res.wall_s}
+    write_json(out / "summary.json", summary)
+    write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
+    write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
+    fig, ax = pyplot().subplots(figsize=(6, 3.6), layout="constrained")
+    ax.plot(np.arange(len(res.loss_history)), res.loss_history, "o-", ms=3)
+    ax.set_xlabel("iteration (fresh batch each)")
+    ax.set_ylabel(f"training {risk} tracking cost")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    save_figure(fig, out / "loss_history.png", close=True)
+    fig = plot_metric_histograms([res.heldout_before.metrics, res.heldout_after.metrics],
+                                 [k for k in REPORTED if k in res.heldout_after.metrics],
+                                 labels=("before", "after"),
+                                 title=f"held-out scenarios ({n_heldout})", bins=20)
+    save_figure(fig, out / "heldout_histograms.png", close=True)
+    print(f"Robust tuning, held-out statistics ({n_heldout} scenarios) -> {out}")
+    print(comparison_table(before, after))
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``tune`` on the ``towjax`` CLI's subparsers."""
     p = sub.add_parser("tune", help="tune controller gains / wing by gradients through runs",
                        description="Gradient-based design on a closed-loop configuration: "
@@ -228,7 +245,7 @@ def add_parser(sub) -> None:
                    help="--robust: fresh scenarios per iteration (8)")
     p.add_argument("--n-heldout", type=int, default=32,
                    help="--robust: fixed held-out scenarios (32)")
-    p.add_argument("--seed", type=int, default=0, help="--robust: random seed (0)")
+    p.add_argument("--seed", type=int, default=0, help="--robust, --demo sysid: random seed (0)")
     p.add_argument("--segments", type=int, help="override cable.n_segments")
     p.add_argument("--t-end", type=float, help="override simulation.t_end, s")
     p.add_argument("--no-progress", action="store_true", help="no progress output")

@@ -1,160 +1,10 @@
-"""Run configurations from TOML files.
-
-A configuration file describes one run: the system (cable, water, body, ship,
-current), the time stepping and the output. Units are SI throughout (angles in
-degrees where the key says ``_deg``, times in s). Every section and key is
-optional; a missing one takes the default of the corresponding towjax dataclass
-(:class:`~towjax.cable.Cable`, :class:`~towjax.water.Water`,
-:class:`~towjax.terminals.PointBody`, :class:`~towjax.ship.ShipMotion`,
-:class:`~towjax.solver.NewtonOptions`, :class:`RunConfig`). Unknown sections or
-keys, values of the wrong type and out-of-range values raise
-:class:`~towjax.errors.ConfigError` naming the key (``cable.length``), the value
-and what is allowed.
-
-Sections and keys::
-
-    [cable]       length (m), diameter (m), mass_per_length (kg/m, in air), EA (N),
-                  Cdn, Cdt, Ca_normal, Ca_tangential, n_segments (integer >= 2),
-                  grid_ratio (ds_{j+1}/ds_j from the body toward the ship)
-    [water]       density (kg/m^3), gravity (m/s^2)
-    [body]        type = "point" (default), "anchor" or "vehicle"
-                  point:  mass (kg), volume (m^3), added_mass_coeff, drag_coeff,
-                          ref_area (m^2), sphere_diameter (m)
-                  anchor: tension (N), elevation_deg, azimuth_deg (steady end values)
-                  vehicle: preset = "paper" (default) | "none"; overrides mass (kg),
-                          volume (m^3), cg = [x, y, z], cb = [x, y, z] (m),
-                          inertia = 3x3 (kg m^2, about the CG), tow_point = [x, y, z]
-                          (m), hull_length, hull_diameter (m), hull_axial_cd,
-                          hull_crossflow_cd, added_mass = 6x6 (kg, kg m, kg m^2) or
-                          added_mass_file = "path.npz" (array under key "added_mass")
-    [[body.fin]]  (vehicle) name, chord (m), span (m), position = [x, y, z] (m),
-                  orientation = "horizontal" | "vertical", movable (bool),
-                  thickness_ratio, lift_effectiveness, cd0, oswald, stall_angle_deg
-    [controls]    (vehicle) delta_main_deg, delta_tail_deg (constant deflections, deg),
-                  or schedule = [[t_s, delta_main_deg, delta_tail_deg], ...] (knots)
-    [ship]        manoeuvre = "straight" | "turn" | "zigzag" | "waypoints" (default
-                  "turn" when a turn_* key is given, else "straight"); speed (m/s),
-                  heading_deg (from +X toward +Y, i.e. to starboard),
-                  speed_schedule = [[t_s, speed_m_s], ...] (knots; overrides speed),
-                  interpolation = "linear" | "cosine" (speed and heading schedules),
-                  start_position = [x, y, z] (m, Z down)
-                  turn:   turn_rate_deg_s, turn_start_s, turn_end_s (+ to starboard), or
-                          turn_radius_m (m), turn_angle_deg (deg), turn_start_s
-                  zigzag: zigzag_amplitude_deg, turn_rate_deg_s (reversal rate),
-                          zigzag_legs (integer >= 1), zigzag_leg_s (s), turn_start_s
-                  waypoints: waypoints = [[x, y], ...] (m), speed, turn_rate_deg_s
-                          (largest), heading_time_constant_s (10), acceptance_radius_m,
-                          path_dt_s (0.5), path_t_end_s (simulation.t_end)
-                  heave (any manoeuvre): heave_amplitude (m), heave_period_s (s),
-                          heave_phase_deg (numbers or arrays), or heave_spectrum =
-                          "jonswap" | "pierson_moskowitz", heave_hs (m), heave_tp_s (s),
-                          heave_gamma, heave_components (32), heave_seed (0); and
-                          heave_start_s, heave_ramp_s (s)
-    [current]     type = "uniform" (default) | "shear" | "power_law" | "table" |
-                  "gauss_markov" | "sinusoidal" (inertial X, Y, Z-down; m/s, depth z m)
-                  uniform:   velocity = [Ux, Uy, Uz]
-                  shear:     surface_velocity = [Ux, Uy], shear = [dUx/dz, dUy/dz] (1/s),
-                             depth_limit (m, constant below)
-                  power_law: surface_velocity, seabed_depth (m), exponent (7)
-                  table:     depths = [z, ...] (m, increasing), velocities = [[Ux, Uy], ...]
-                  gauss_markov: seed (0), mean_speed (m/s), speed_sigma (m/s), speed_tau_s,
-                             mean_direction_deg, direction_sigma_deg, direction_tau_s,
-                             speed_limits = [min, max] (m/s), dt_s (1), t_end_s
-                             (simulation.t_end), stationary_start (true), profile = {...}
-                  sinusoidal: amplitudes = [[ax, ay], ...] (m/s), periods_s, phases_deg,
-                             base = {type = ..., ...}, profile = {...}
-                  profile (a table): type = "shear" | "power_law" | "table" and its keys
-    [simulation]  dt (s), t_end (s), output_interval (s), scheme = "box" |
-                  "generalized_alpha", rho_inf (generalized-alpha only, in [0, 1]),
-                  newton_tol, max_newton_iterations
-    [output]      directory (where ``towjax run`` writes when --out is not given),
-                  plots (bool), snapshot_times = [t_s, ...] (cable-shape plot)
-    [controller]  (vehicle) type = "fuzzy" (default) | "pid" | "none"; start_s (s),
-                  delta_limit_deg (deg), rate_limit_deg_s (deg/s)
-                  fuzzy: mode = "exact" | "smooth", table = "printed" | "monotone",
-                         output_form = "positional" | "incremental",
-                         depth_gains = [K_E 1/m, K_D s/m, K_U deg/grade],
-                         pitch_gains = [K_E grades/deg, K_D grades/(deg/s), K_U deg/grade],
-                         (K_U in deg/s per grade for the incremental form),
-                         smoothing (grades, smooth mode)
-                  pid:   depth = [kp deg/m, ki deg/(m s), kd deg/(m/s)],
-                         pitch = [kp, ki, kd] (deg per deg: rad/rad, 1/s, s)
-    [command]     (vehicle, with a controller) type = "sine" (default) | "schedule"
-                  sine: h0 (m), amplitude_m (m), period_s (s), start_s (s), pitch_deg
-                  schedule: points = [[t_s, depth_m, pitch_deg], ...] (knots),
-                            interpolation = "linear" (default) | "cosine"
-
-Choices where the keys interact:
-
-- ``sphere_diameter`` d sets ``volume = 4/3 pi (d/2)^3`` and ``ref_area = pi (d/2)^2``
-  for whichever of the two is not given; giving it together with *both* is an
-  error (it would have no effect).
-- ``speed_schedule`` holds the speed constant before its first and after its last
-  knot; when it is given, ``speed`` is ignored.
-- The turn is a heading ramp from ``heading_deg`` at ``turn_start_s`` (default 0)
-  to ``heading_deg + turn_rate_deg_s (turn_end_s - turn_start_s)`` at
-  ``turn_end_s`` (default: never ends). With ``interpolation = "cosine"`` the ramp
-  is a cosine blend (``turn_rate_deg_s`` is then the mean rate) and ``turn_end_s``
-  is required.
-- Manoeuvres (:mod:`towjax.ship`, docs/currents-and-manoeuvres.md): a turn of
-  given radius is :meth:`~towjax.ship.ShipMotion.turn_by` (heading rate speed /
-  radius; needs a constant speed); a zig-zag is
-  :meth:`~towjax.ship.ShipMotion.zigzag` (each leg lasts zigzag_leg_s, at least
-  the reversal turn 2 zigzag_amplitude_deg / turn_rate_deg_s); waypoints are a
-  :class:`~towjax.ship.WaypointPath` starting at waypoints[0] (``heading_deg``,
-  ``speed_schedule`` and ``start_position`` do not apply). Heave keys wrap the
-  ship in a :class:`~towjax.ship.HeavingShip`; the steady state uses S(0), so
-  start the heave later (``heave_start_s``) or fade it in (``heave_ramp_s``).
-- Currents (:mod:`towjax.currents`): the ``gauss_markov`` and ``sinusoidal`` types
-  take an optional depth ``profile`` table (its shape U(z).U(0)/|U(0)|^2 scales the
-  time-varying part); ``base`` is any other current type. A Gauss-Markov current
-  is sampled with ``jax.random.PRNGKey(seed)`` on [0, t_end_s] and held after.
-- Relative paths: ``output.directory`` is relative to the current directory,
-  ``body.added_mass_file`` relative to the configuration file's folder.
-
-The vehicle (``[body] type = "vehicle"``, a :class:`~towjax.vehicle.Vehicle`; body
-axes x forward, y starboard, z down, origin at the hull centre):
-
-- ``preset = "paper"`` starts from :func:`towjax.presets.paper_vehicle` (the
-  paper's Table 1 with the calibrated volume and CG) and every key given replaces
-  the preset's value. ``preset = "none"`` starts from nothing: ``mass``,
-  ``hull_length``, ``hull_diameter``, ``tow_point`` and the ``[[body.fin]]``
-  tables are required (``fin = []`` for a body without fins); ``volume``, ``cb``,
-  ``cg``, ``inertia`` and the added mass not given are derived from the geometry
-  as :class:`~towjax.vehicle.Vehicle` documents, and the drag coefficients take its
-  defaults.
-- ``[[body.fin]]`` tables, when given, replace the preset's fins. Each needs
-  ``chord``, ``span`` and ``position``; ``name`` defaults to ``fin<i>``,
-  ``orientation`` to "horizontal", ``movable`` to false and the section
-  coefficients to :class:`~towjax.vehicle.Fin`'s defaults.
-- ``[controls]`` gives the deflections (deg; the TOML values are converted to rad)
-  of the two movable fins in their order among the fins: the first is the main
-  wing (``delta_main_deg``), the second the tail (``delta_tail_deg``). Positive
-  deflections push the fin toward -z (docs/model.md: the towed vehicle). Constant values or a
-  ``schedule`` of knots, held before the first and after the last knot and
-  interpolated as ``ship.interpolation`` says; not both. A key not given takes
-  the preset's value (paper: 7.0 and 0.4 deg) or 0. Without ``[controls]`` a
-  vehicle whose movable-fin count is not two has every movable fin at 0.
-- ``[controller]`` closes the loop (:class:`~towjax.closed_loop.ControlLoop`,
-  ``RunConfig.loop``): before ``start_s`` (default 300) the ``[controls]``
-  deflections are held, from then on the controller sets both movable fins
-  (the vehicle must have two). The defaults are the paper scenario's
-  (:data:`towjax.presets.PAPER_GAINS`, :data:`towjax.presets.PAPER_PID_GAINS`;
-  limits 25 deg and 10 deg/s); fuzzy gains must be > 0, PID gains >= 0.
-  ``type = "none"`` (or no ``[controller]`` section) is the open loop; it takes
-  no other key, and ``[command]`` is then an error (it would have no effect).
-  Without ``[command]`` the command is the paper's h_d = 253.6 + 10 sin(2 pi t /
-  600) m from t = 300 s, theta_d = 0. A schedule's knot times must be strictly
-  increasing; the command is held before the first and after the last knot.
-- For a vehicle the default ``cable.grid_ratio`` is
-  :func:`towjax.presets.paper_grid_ratio` (n_segments) (segments refined toward
-  the vehicle) instead of 1.
-"""
+"""The configuration's tables turned into towjax objects (cable, water, body, ship,
+current, controls, controller, command, simulation, output), and
+:func:`config_from_dict` / :func:`load_config` (the keys: :mod:`towjax.config`)."""
 
 import dataclasses
 import math
 import os
-import sys
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -163,8 +13,40 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from towjax import controller as ctl
 from towjax import presets
 from towjax.cable import Cable
+from towjax.closed_loop import ControlLoop, SineDepthCommand
+from towjax.config.keys import (
+    ANCHOR_KEYS,
+    CABLE_KEYS,
+    CONTROLS_KEYS,
+    CURRENT_TYPE_KEYS,
+    CURRENT_TYPES,
+    FIN_KEYS,
+    FUZZY_KEYS,
+    HEAVE_KEYS,
+    HEAVE_SINE_KEYS,
+    HEAVE_SPECTRUM_KEYS,
+    MANOEUVRES,
+    MAX_SEGMENTS,
+    OPEN_TURN_END_S,
+    OUTPUT_KEYS,
+    PID_KEYS,
+    POINT_KEYS,
+    PROFILE_TYPES,
+    SCHEDULE_KEYS,
+    SECTIONS,
+    SHIP_KEY_USE,
+    SHIP_KEYS,
+    SIMULATION_KEYS,
+    SINE_KEYS,
+    VEHICLE_KEYS,
+    VEHICLE_PRESETS,
+    WATER_KEYS,
+)
+from towjax.config.reader import Section, field_default, number, read_toml, type_name
+from towjax.config.types import OutputSettings, RunConfig, make_scheme
 from towjax.currents import (
     GaussMarkovCurrent,
     LinearShearCurrent,
@@ -175,366 +57,38 @@ from towjax.currents import (
 )
 from towjax.errors import ConfigError
 from towjax.schedules import Schedule
-from towjax.schemes import BoxScheme, GeneralizedAlpha, Scheme
 from towjax.ship import Heave, ShipMotion, WaypointPath, with_heave
 from towjax.solver import NewtonOptions
 from towjax.system import TowSystem
 from towjax.terminals import Anchor, PointBody
-from towjax.validation import check_symmetric, time_grid, validate_inputs, validate_system
+from towjax.validation import check_symmetric, validate_inputs, validate_system
 from towjax.vehicle import HORIZONTAL, VERTICAL, Fin, Vehicle
 from towjax.water import Water
 
-__all__ = ["OutputSettings", "RunConfig", "config_from_dict", "load_config", "make_scheme"]
 
-#: Turn end used when ``turn_end_s`` is not given (s): the turn never ends.
-OPEN_TURN_END_S = 1.0e9
-
-#: The most cable segments a configuration may ask for (a block-tridiagonal system of
-#: 6 (N + 1) unknowns per step; 10^5 segments is far beyond any tow on a CPU).
-MAX_SEGMENTS = 100_000
-
-
-@dataclasses.dataclass(frozen=True)
-class OutputSettings:
-    """What ``towjax run`` writes.
-
-    Attributes:
-        directory: output directory (None: the command line must give ``--out``).
-        plots: write the PNG figures.
-        snapshot_times: times (s) of the cable shapes in ``cable_snapshots.png``
-            (None: a few evenly spaced output times).
-    """
-
-    directory: str | None = None
-    plots: bool = True
-    snapshot_times: tuple[float, ...] | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class RunConfig:
-    """One run: the system, its time stepping and its output.
-
-    Attributes:
-        system: the :class:`~towjax.system.TowSystem`.
-        dt: time step, s.
-        t_end: duration, s (a whole multiple of ``output_interval``).
-        output_interval: spacing of stored snapshots, s (a multiple of ``dt``;
-            None: every step).
-        scheme: :class:`~towjax.schemes.BoxScheme` or
-            :class:`~towjax.schemes.GeneralizedAlpha`.
-        newton: :class:`~towjax.solver.NewtonOptions` of the time steps.
-        output: :class:`OutputSettings`.
-        source: the file the configuration was read from, if any.
-        inputs: the terminal's inputs (a vehicle's fin deflections, rad, in the
-            order of ``Vehicle.control_names``): a (n,) array (constant) or a
-            :class:`~towjax.schedules.Schedule`; None for a terminal without inputs.
-            Pass it to :func:`towjax.steady_state` and :func:`towjax.simulate`.
-        loop: the :class:`~towjax.closed_loop.ControlLoop` of ``[controller]`` and
-            ``[command]`` (None: open loop). Pass it to :func:`towjax.simulate`.
-
-    The time settings are checked on construction (also by ``dataclasses.replace``),
-    with the TOML names (``simulation.dt``, ...).
-    """
-
-    system: TowSystem = dataclasses.field(default_factory=TowSystem)
-    dt: float = 0.1
-    t_end: float = 100.0
-    output_interval: float | None = None
-    scheme: Scheme = dataclasses.field(default_factory=BoxScheme)
-    newton: NewtonOptions = dataclasses.field(default_factory=NewtonOptions)
-    output: OutputSettings = dataclasses.field(default_factory=OutputSettings)
-    source: str | None = None
-    inputs: Any = None
-    loop: Any = None
-
-    def __post_init__(self):
-        time_grid(self.dt, self.t_end, self.output_interval, prefix="simulation.",
-                  n_nodes=self.system.cable.n_segments + 1)
-
-    @property
-    def n_outputs(self) -> int:
-        """Number of stored snapshots after the initial one."""
-        return int(round(self.t_end / (self.output_interval or self.dt)))
-
-    def settings(self) -> dict[str, Any]:
-        """The time-stepping settings as a JSON-ready dict (SI units)."""
-        return {
-            "dt_s": float(self.dt), "t_end_s": float(self.t_end),
-            "output_interval_s": float(self.output_interval or self.dt),
-            "scheme": self.scheme.name,
-            "rho_inf": float(self.scheme.rho_inf) if isinstance(self.scheme, GeneralizedAlpha)
-            else None,
-            "newton_tol": float(self.newton.tol),
-            "max_newton_iterations": int(self.newton.max_iterations),
-            "n_segments": int(self.system.cable.n_segments),
-            **({} if self.inputs is None else {"inputs_deg": _inputs_deg(self.inputs)}),
-            **({} if self.loop is None else {"controller": _loop_settings(self.loop)}),
-        }
-
-
-def _loop_settings(loop: Any) -> dict[str, Any]:
-    """A closed loop's settings for a JSON summary (deg, s)."""
-    from towjax.controller import FuzzyParams
-
-    p = loop.params
-    out: dict[str, Any] = {"start_s": float(loop.start_time)}
-    if isinstance(p, FuzzyParams):
-        out.update(type="fuzzy", mode=p.mode, table=p.table, output_form=p.output_form)
-    else:
-        out.update(type="pid")
-    out.update(delta_limit_deg=float(np.degrees(np.max(np.asarray(p.delta_max)))),
-               rate_limit_deg_s=float(np.degrees(np.max(np.asarray(p.rate_limit)))),
-               command=type(loop.commands).__name__)
-    return out
-
-
-def _inputs_deg(inputs: Any) -> Any:
-    """Inputs in degrees for a JSON summary: a list, or {times_s, values_deg}."""
-    if isinstance(inputs, Schedule):
-        return {"times_s": np.asarray(inputs.times, dtype=float).tolist(),
-                "values_deg": np.degrees(np.asarray(inputs.values, dtype=float)).tolist(),
-                "interpolation": inputs.shape}
-    return np.degrees(np.asarray(inputs, dtype=float)).tolist()
-
-
-def make_scheme(name: str, rho_inf: float | None = None, *, field: str = "simulation.scheme",
-                rho_field: str = "simulation.rho_inf") -> Scheme:
-    """The time scheme called ``name`` ("box" or "generalized_alpha").
-
-    Args:
-        name: scheme name.
-        rho_inf: spectral radius at infinite frequency for generalized-alpha, in
-            [0, 1] (None: the default of :class:`~towjax.schemes.GeneralizedAlpha`);
-            must be None for the box scheme.
-        field, rho_field: names of the two settings in error messages.
-    """
-    if name == "box":
-        if rho_inf is not None:
-            raise ConfigError(rho_field, rho_inf, 'applies only to scheme = "generalized_alpha"')
-        return BoxScheme()
-    if name == "generalized_alpha":
-        if rho_inf is None:
-            return GeneralizedAlpha()
-        if isinstance(rho_inf, bool) or not isinstance(rho_inf, int | float) \
-                or not math.isfinite(rho_inf) or not 0.0 <= rho_inf <= 1.0:
-            raise ConfigError(rho_field, rho_inf, "must be a number in [0, 1]")
-        return GeneralizedAlpha(rho_inf=float(rho_inf))
-    raise ConfigError(field, name, 'must be "box" or "generalized_alpha"')
-
-
-# ----------------------------------------------------------------------------------------
-# Parsing helpers
-
-
-def _default(cls: type, name: str) -> Any:
-    """The dataclass default of ``cls.name``."""
-    f = {f.name: f for f in dataclasses.fields(cls)}[name]
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    return f.default_factory()
-
-
-def _type_name(value: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
-
-
-class _Section:
-    """One TOML table: typed accessors that name the key in every error."""
-
-    def __init__(self, name: str, table: Any, allowed: tuple[str, ...]):
-        if not isinstance(table, Mapping):
-            raise ConfigError(name, table, f"must be a table ([{name}]), got a "
-                              f"{_type_name(table)}")
-        self.name, self.table = name, dict(table)
-        for key in self.table:
-            if key not in allowed:
-                raise ConfigError(f"{name}.{key}", self.table[key],
-                                  f"unknown key in [{name}]; allowed keys: "
-                                  + ", ".join(allowed))
-
-    def field(self, key: str) -> str:
-        return f"{self.name}.{key}"
-
-    def has(self, key: str) -> bool:
-        return key in self.table
-
-    def number(self, key: str, default: Any = None, *, minimum: float | None = None,
-               strict: bool = False, maximum: float | None = None) -> Any:
-        """A finite float (TOML integer or float), optionally bounded; ``default`` if absent."""
-        if key not in self.table:
-            return default
-        return _number(self.field(key), self.table[key], minimum=minimum, strict=strict,
-                       maximum=maximum)
-
-    def integer(self, key: str, default: Any = None, *, minimum: int | None = None,
-                maximum: int | None = None) -> Any:
-        if key not in self.table:
-            return default
-        v = self.table[key]
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ConfigError(self.field(key), v,
-                              f"expected an integer, got a {_type_name(v)}")
-        if minimum is not None and v < minimum:
-            raise ConfigError(self.field(key), v, f"must be an integer >= {minimum}")
-        if maximum is not None and v > maximum:
-            raise ConfigError(self.field(key), v, f"must be an integer <= {maximum}")
-        return v
-
-    def boolean(self, key: str, default: Any = None) -> Any:
-        if key not in self.table:
-            return default
-        v = self.table[key]
-        if not isinstance(v, bool):
-            raise ConfigError(self.field(key), v, f"expected a boolean, got a {_type_name(v)}")
-        return v
-
-    def string(self, key: str, default: Any = None, choices: tuple[str, ...] | None = None
-               ) -> Any:
-        if key not in self.table:
-            return default
-        v = self.table[key]
-        if not isinstance(v, str):
-            raise ConfigError(self.field(key), v, f"expected a string, got a {_type_name(v)}")
-        if choices is not None and v not in choices:
-            raise ConfigError(self.field(key), v,
-                              "must be one of " + ", ".join(f'"{c}"' for c in choices))
-        return v
-
-    def vector(self, key: str, default: Any = None, length: int | None = None,
-               minimum: float | None = None) -> Any:
-        """A list of finite numbers (of ``length`` entries if given)."""
-        if key not in self.table:
-            return default
-        v = self.table[key]
-        f = self.field(key)
-        if not isinstance(v, list):
-            raise ConfigError(f, v, f"expected an array of numbers, got a {_type_name(v)}")
-        if length is not None and len(v) != length:
-            raise ConfigError(f, v, f"expected an array of {length} numbers, got {len(v)}")
-        if length is None and not v:
-            raise ConfigError(f, v, "expected a non-empty array of numbers")
-        return [_number(f"{f}[{i}]", x, minimum=minimum) for i, x in enumerate(v)]
-
-    def matrix(self, key: str, n: int, default: Any = None) -> Any:
-        """An n x n array of finite numbers (a list of n rows of n numbers)."""
-        if key not in self.table:
-            return default
-        v = self.table[key]
-        f = self.field(key)
-        if not isinstance(v, list) or len(v) != n or not all(
-                isinstance(row, list) and len(row) == n for row in v):
-            raise ConfigError(f, v, f"expected a {n}x{n} array (a list of {n} rows of {n} "
-                              "numbers)")
-        return [[_number(f"{f}[{i}][{j}]", x) for j, x in enumerate(row)]
-                for i, row in enumerate(v)]
-
-
-def _number(field: str, v: Any, *, minimum: float | None = None, strict: bool = False,
-            maximum: float | None = None) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ConfigError(field, v, f"expected a number, got a {_type_name(v)}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ConfigError(field, v, "must be a finite number")
-    if minimum is not None and (v <= minimum if strict else v < minimum):
-        raise ConfigError(field, v, f"must be a finite number {'>' if strict else '>='} "
-                          f"{minimum:g}")
-    if maximum is not None and v > maximum:
-        raise ConfigError(field, v, f"must be a finite number <= {maximum:g}")
-    return v
-
-
-# ----------------------------------------------------------------------------------------
-# Sections
-
-CABLE_KEYS = ("length", "diameter", "mass_per_length", "EA", "Cdn", "Cdt", "Ca_normal",
-               "Ca_tangential", "n_segments", "grid_ratio")
-WATER_KEYS = ("density", "gravity")
-POINT_KEYS = ("type", "mass", "volume", "added_mass_coeff", "drag_coeff", "ref_area",
-               "sphere_diameter")
-ANCHOR_KEYS = ("type", "tension", "elevation_deg", "azimuth_deg")
-VEHICLE_KEYS = ("type", "preset", "mass", "volume", "cg", "cb", "inertia", "tow_point",
-                 "hull_length", "hull_diameter", "hull_axial_cd", "hull_crossflow_cd",
-                 "added_mass", "added_mass_file", "fin")
-FIN_KEYS = ("name", "chord", "span", "position", "orientation", "movable", "thickness_ratio",
-             "lift_effectiveness", "cd0", "oswald", "stall_angle_deg")
-CONTROLS_KEYS = ("delta_main_deg", "delta_tail_deg", "schedule")
-#: Vehicle presets of ``body.preset``.
-VEHICLE_PRESETS = ("paper", "none")
-#: Ship manoeuvres of ``ship.manoeuvre``.
-MANOEUVRES = ("straight", "turn", "zigzag", "waypoints")
-HEAVE_SINE_KEYS = ("heave_amplitude", "heave_period_s", "heave_phase_deg")
-HEAVE_SPECTRUM_KEYS = ("heave_spectrum", "heave_hs", "heave_tp_s", "heave_gamma",
-                        "heave_components", "heave_seed")
-HEAVE_KEYS = (*HEAVE_SINE_KEYS, *HEAVE_SPECTRUM_KEYS, "heave_start_s", "heave_ramp_s")
-#: [ship] keys and the manoeuvres they apply to (None: all).
-SHIP_KEY_USE: dict[str, tuple[str, ...] | None] = {
-    "manoeuvre": None, "speed": None, "interpolation": None,
-    "speed_schedule": ("straight", "turn", "zigzag"),
-    "heading_deg": ("straight", "turn", "zigzag"),
-    "start_position": ("straight", "turn", "zigzag"),
-    "turn_rate_deg_s": ("turn", "zigzag", "waypoints"),
-    "turn_start_s": ("turn", "zigzag"), "turn_end_s": ("turn",),
-    "turn_radius_m": ("turn",), "turn_angle_deg": ("turn",),
-    "zigzag_amplitude_deg": ("zigzag",), "zigzag_legs": ("zigzag",), "zigzag_leg_s": ("zigzag",),
-    "waypoints": ("waypoints",), "heading_time_constant_s": ("waypoints",),
-    "acceptance_radius_m": ("waypoints",), "path_dt_s": ("waypoints",),
-    "path_t_end_s": ("waypoints",),
-    **{k: None for k in HEAVE_KEYS},
-}
-SHIP_KEYS = tuple(SHIP_KEY_USE)
-#: Current models of ``current.type``.
-CURRENT_TYPES = ("uniform", "shear", "power_law", "table", "gauss_markov", "sinusoidal")
-#: Depth models allowed as ``current.profile`` (and as ``current.base`` with the others).
-PROFILE_TYPES = ("shear", "power_law", "table")
-CURRENT_TYPE_KEYS: dict[str, tuple[str, ...]] = {
-    "uniform": ("type", "velocity"),
-    "shear": ("type", "surface_velocity", "shear", "depth_limit"),
-    "power_law": ("type", "surface_velocity", "seabed_depth", "exponent"),
-    "table": ("type", "depths", "velocities"),
-    "gauss_markov": ("type", "seed", "mean_speed", "speed_sigma", "speed_tau_s",
-                     "mean_direction_deg", "direction_sigma_deg", "direction_tau_s",
-                     "speed_limits", "dt_s", "t_end_s", "stationary_start", "profile"),
-    "sinusoidal": ("type", "amplitudes", "periods_s", "phases_deg", "base", "profile"),
-}
-CURRENT_KEYS = CURRENT_TYPE_KEYS["uniform"]
-SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newton_tol",
-                    "max_newton_iterations")
-OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
-CONTROLLER_COMMON = ("type", "start_s", "delta_limit_deg", "rate_limit_deg_s")
-FUZZY_KEYS = (*CONTROLLER_COMMON, "mode", "table", "output_form", "depth_gains",
-               "pitch_gains", "smoothing")
-PID_KEYS = (*CONTROLLER_COMMON, "depth", "pitch")
-SINE_KEYS = ("type", "h0", "amplitude_m", "period_s", "start_s", "pitch_deg")
-SCHEDULE_KEYS = ("type", "points", "interpolation")
-SECTIONS = ("cable", "water", "body", "ship", "current", "controls", "controller", "command",
-            "simulation", "output")
-
-
-def _cable(sec: _Section, vehicle: bool = False) -> Cable:
+def _cable(sec: Section, vehicle: bool = False) -> Cable:
     """The cable; for a vehicle the default grid ratio is the paper preset's."""
     kw: dict[str, Any] = {}
     for key in ("length", "diameter", "mass_per_length", "EA", "grid_ratio"):
-        kw[key] = sec.number(key, _default(Cable, key), minimum=0.0, strict=True)
+        kw[key] = sec.number(key, field_default(Cable, key), minimum=0.0, strict=True)
     for key in ("Cdn", "Cdt", "Ca_normal", "Ca_tangential"):
-        kw[key] = sec.number(key, _default(Cable, key), minimum=0.0)
-    kw["n_segments"] = sec.integer("n_segments", _default(Cable, "n_segments"), minimum=2,
+        kw[key] = sec.number(key, field_default(Cable, key), minimum=0.0)
+    kw["n_segments"] = sec.integer("n_segments", field_default(Cable, "n_segments"), minimum=2,
                                    maximum=MAX_SEGMENTS)
     if vehicle and not sec.has("grid_ratio"):
         kw["grid_ratio"] = presets.paper_grid_ratio(kw["n_segments"])
     return Cable(**kw)
 
 
-def _water(sec: _Section) -> Water:
-    return Water(**{k: sec.number(k, _default(Water, k), minimum=0.0, strict=True)
+def _water(sec: Section) -> Water:
+    return Water(**{k: sec.number(k, field_default(Water, k), minimum=0.0, strict=True)
                     for k in WATER_KEYS})
 
 
 def _body_type(table: Any) -> str:
     """``body.type`` ("point" when not given)."""
     if isinstance(table, Mapping) and "type" in table:
-        return _Section("body", {"type": table["type"]}, ("type",)).string(
+        return Section("body", {"type": table["type"]}, ("type",)).string(
             "type", choices=("point", "anchor", "vehicle"))
     return "point"
 
@@ -542,15 +96,16 @@ def _body_type(table: Any) -> str:
 def _body(table: Any, base_dir: Path | None = None) -> Any:
     kind = _body_type(table)
     if kind == "vehicle":
-        return _vehicle(_Section("body", table, VEHICLE_KEYS), base_dir)
+        return _vehicle(Section("body", table, VEHICLE_KEYS), base_dir)
     if kind == "anchor":
-        sec = _Section("body", table, ANCHOR_KEYS)
+        sec = Section("body", table, ANCHOR_KEYS)
         return Anchor(
-            tension=sec.number("tension", _default(Anchor, "tension"), minimum=0.0, strict=True),
+            tension=sec.number("tension", field_default(Anchor, "tension"), minimum=0.0,
+                               strict=True),
             elevation=math.radians(sec.number("elevation_deg", 0.0)),
             azimuth=math.radians(sec.number("azimuth_deg", 0.0)))
-    sec = _Section("body", table, POINT_KEYS)
-    kw: dict[str, Any] = {"mass": sec.number("mass", _default(PointBody, "mass"), minimum=0.0,
+    sec = Section("body", table, POINT_KEYS)
+    kw: dict[str, Any] = {"mass": sec.number("mass", field_default(PointBody, "mass"), minimum=0.0,
                                              strict=True)}
     for key in ("volume", "added_mass_coeff", "drag_coeff", "ref_area"):
         kw[key] = sec.number(key, None, minimum=0.0)
@@ -565,11 +120,11 @@ def _body(table: Any, base_dir: Path | None = None) -> Any:
             kw["volume"] = 4.0 / 3.0 * math.pi * r**3
         if kw["ref_area"] is None:
             kw["ref_area"] = math.pi * r**2
-    kw = {k: (float(_default(PointBody, k)) if v is None else v) for k, v in kw.items()}
+    kw = {k: (float(field_default(PointBody, k)) if v is None else v) for k, v in kw.items()}
     return PointBody(**kw)
 
 
-def _fin(sec: _Section, index: int) -> Fin:
+def _fin(sec: Section, index: int) -> Fin:
     """One ``[[body.fin]]`` table."""
     for key in ("chord", "span", "position"):
         if not sec.has(key):
@@ -583,22 +138,22 @@ def _fin(sec: _Section, index: int) -> Fin:
         "movable": sec.boolean("movable", False),
     }
     for key in ("thickness_ratio", "lift_effectiveness", "cd0"):
-        kw[key] = sec.number(key, _default(Fin, key), minimum=0.0)
-    kw["oswald"] = sec.number("oswald", _default(Fin, "oswald"), minimum=0.0, strict=True)
+        kw[key] = sec.number(key, field_default(Fin, key), minimum=0.0)
+    kw["oswald"] = sec.number("oswald", field_default(Fin, "oswald"), minimum=0.0, strict=True)
     stall = sec.number("stall_angle_deg", None, minimum=0.0, strict=True, maximum=90.0)
-    kw["stall_angle"] = _default(Fin, "stall_angle") if stall is None else math.radians(stall)
+    kw["stall_angle"] = field_default(Fin, "stall_angle") if stall is None else math.radians(stall)
     return Fin(**kw)
 
 
-def _fins(sec: _Section) -> tuple[Fin, ...] | None:
+def _fins(sec: Section) -> tuple[Fin, ...] | None:
     """The ``[[body.fin]]`` tables (None when not given)."""
     if not sec.has("fin"):
         return None
     rows = sec.table["fin"]
     if not isinstance(rows, list) or not all(isinstance(r, Mapping) for r in rows):
         raise ConfigError("body.fin", rows, "expected [[body.fin]] tables (an array of "
-                          f"tables), got a {_type_name(rows)}")
-    fins = tuple(_fin(_Section(f"body.fin[{i}]", row, FIN_KEYS), i)
+                          f"tables), got a {type_name(rows)}")
+    fins = tuple(_fin(Section(f"body.fin[{i}]", row, FIN_KEYS), i)
                  for i, row in enumerate(rows))
     seen: dict[str, int] = {}
     for i, f in enumerate(fins):
@@ -609,7 +164,7 @@ def _fins(sec: _Section) -> tuple[Fin, ...] | None:
     return fins
 
 
-def _added_mass(sec: _Section, base_dir: Path | None) -> Any:
+def _added_mass(sec: Section, base_dir: Path | None) -> Any:
     """``added_mass`` (6x6 list) or ``added_mass_file`` (.npz, key "added_mass"), or None."""
     if sec.has("added_mass") and sec.has("added_mass_file"):
         raise ConfigError("body.added_mass_file", sec.table["added_mass_file"],
@@ -649,7 +204,7 @@ def _added_mass(sec: _Section, base_dir: Path | None) -> Any:
     return jnp.asarray(m, dtype=float)
 
 
-def _vehicle(sec: _Section, base_dir: Path | None) -> Vehicle:
+def _vehicle(sec: Section, base_dir: Path | None) -> Vehicle:
     """The towed vehicle of ``[body] type = "vehicle"`` (see the module docstring)."""
     preset = sec.string("preset", "paper", choices=VEHICLE_PRESETS)
     kw: dict[str, Any] = {}
@@ -679,7 +234,7 @@ def _vehicle(sec: _Section, base_dir: Path | None) -> Vehicle:
     return Vehicle(**given)
 
 
-def _controls(sec: _Section, terminal: Any, preset: str | None, shape: str) -> Any:
+def _controls(sec: Section, terminal: Any, preset: str | None, shape: str) -> Any:
     """The inputs of ``[controls]`` (rad; an array or a Schedule), None without a vehicle."""
     if not isinstance(terminal, Vehicle):
         if sec.table:
@@ -712,8 +267,8 @@ def _controls(sec: _Section, terminal: Any, preset: str | None, shape: str) -> A
             if not isinstance(row, list) or len(row) != 3:
                 raise ConfigError(f"{f}[{i}]", row,
                                   "expected a row [t_s, delta_main_deg, delta_tail_deg]")
-            times.append(_number(f"{f}[{i}][0]", row[0]))
-            values.append([_number(f"{f}[{i}][{j}]", row[j]) for j in (1, 2)])
+            times.append(number(f"{f}[{i}][0]", row[0]))
+            values.append([number(f"{f}[{i}][{j}]", row[j]) for j in (1, 2)])
         inputs: Any = Schedule(times=jnp.asarray(times, dtype=float),
                                values=jnp.deg2rad(jnp.asarray(values, dtype=float)),
                                shape=shape)
@@ -724,7 +279,7 @@ def _controls(sec: _Section, terminal: Any, preset: str | None, shape: str) -> A
     return validate_inputs(terminal, inputs)
 
 
-def _speed_schedule(sec: _Section) -> tuple[list[float], list[float]] | None:
+def _speed_schedule(sec: Section) -> tuple[list[float], list[float]] | None:
     if not sec.has("speed_schedule"):
         return None
     f = sec.field("speed_schedule")
@@ -735,14 +290,14 @@ def _speed_schedule(sec: _Section) -> tuple[list[float], list[float]] | None:
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != 2:
             raise ConfigError(f"{f}[{i}]", row, "expected a pair [t_s, speed_m_s]")
-        times.append(_number(f"{f}[{i}][0]", row[0]))
-        speeds.append(_number(f"{f}[{i}][1]", row[1], minimum=0.0))
+        times.append(number(f"{f}[{i}][0]", row[0]))
+        speeds.append(number(f"{f}[{i}][1]", row[1], minimum=0.0))
     if any(b <= a for a, b in zip(times, times[1:], strict=False)):
         raise ConfigError(f, rows, "knot times (first entries) must be strictly increasing")
     return times, speeds
 
 
-def _manoeuvre(sec: _Section) -> str:
+def _manoeuvre(sec: Section) -> str:
     """``ship.manoeuvre``; by default "turn" when a turn key is given (the older form
     of a turn had no ``manoeuvre``), else "straight". Keys of other manoeuvres are
     errors."""
@@ -760,13 +315,13 @@ def _manoeuvre(sec: _Section) -> str:
     return kind
 
 
-def _required(sec: _Section, key: str, kind: str, what: str) -> None:
+def _required(sec: Section, key: str, kind: str, what: str) -> None:
     if not sec.has(key):
         raise ConfigError(sec.field(key), None,
                           f'required when ship.manoeuvre = "{kind}" ({what})')
 
 
-def _numbers(sec: _Section, key: str, default: Any = None, minimum: float | None = None,
+def _numbers(sec: Section, key: str, default: Any = None, minimum: float | None = None,
              strict: bool = False) -> list[float] | None:
     """A number or a non-empty array of numbers, as a list."""
     if not sec.has(key):
@@ -784,7 +339,7 @@ def _numbers(sec: _Section, key: str, default: Any = None, minimum: float | None
     return values
 
 
-def _heave(sec: _Section) -> Heave | None:
+def _heave(sec: Section) -> Heave | None:
     """The tow point's heave (the ``heave_*`` keys), None without them."""
     if not any(sec.has(k) for k in HEAVE_KEYS):
         return None
@@ -834,7 +389,7 @@ def _heave(sec: _Section) -> Heave | None:
                  phases=jnp.deg2rad(jnp.asarray(phases, dtype=float)), start=start, ramp=ramp)
 
 
-def _waypoints(sec: _Section, t_end: float) -> WaypointPath:
+def _waypoints(sec: Section, t_end: float) -> WaypointPath:
     """``ship.manoeuvre = "waypoints"``."""
     kind = "waypoints"
     _required(sec, "waypoints", kind, "[[x, y], ...] in m, at least two")
@@ -847,11 +402,11 @@ def _waypoints(sec: _Section, t_end: float) -> WaypointPath:
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != 2:
             raise ConfigError(f"{f}[{i}]", row, "expected a point [x, y] (m)")
-        points.append([_number(f"{f}[{i}][{j}]", row[j]) for j in (0, 1)])
+        points.append([number(f"{f}[{i}][{j}]", row[j]) for j in (0, 1)])
     for i in range(len(points) - 1):
         if points[i] == points[i + 1]:
             raise ConfigError(f, rows, f"waypoints [{i}] and [{i + 1}] are the same point")
-    speed = sec.number("speed", float(np.asarray(_default(ShipMotion, "speeds"))[0]),
+    speed = sec.number("speed", float(np.asarray(field_default(ShipMotion, "speeds"))[0]),
                        minimum=0.0, strict=True)
     rate = math.radians(sec.number("turn_rate_deg_s", minimum=0.0, strict=True))
     tc = sec.number("heading_time_constant_s", 10.0, minimum=0.0, strict=True)
@@ -866,11 +421,11 @@ def _waypoints(sec: _Section, t_end: float) -> WaypointPath:
 
 def _ship_interpolation(table: Any) -> str:
     """``ship.interpolation`` (also the interpolation of ``[controls]`` schedules)."""
-    return _Section("ship", table, SHIP_KEYS).string(
-        "interpolation", _default(ShipMotion, "shape"), choices=("linear", "cosine"))
+    return Section("ship", table, SHIP_KEYS).string(
+        "interpolation", field_default(ShipMotion, "shape"), choices=("linear", "cosine"))
 
 
-def _ship(sec: _Section, t_end: float = 100.0) -> Any:
+def _ship(sec: Section, t_end: float = 100.0) -> Any:
     """The ship of ``[ship]``: a :class:`ShipMotion` (straight, turn, zigzag) or a
     :class:`WaypointPath`, wrapped in a :class:`HeavingShip` with ``heave_*`` keys.
     ``t_end`` (s) is the default end of a waypoint path's grid (the run's)."""
@@ -879,7 +434,7 @@ def _ship(sec: _Section, t_end: float = 100.0) -> Any:
     heave = _heave(sec)
     if kind == "waypoints":
         return with_heave(_waypoints(sec, t_end), heave)
-    speed = sec.number("speed", float(np.asarray(_default(ShipMotion, "speeds"))[0]),
+    speed = sec.number("speed", float(np.asarray(field_default(ShipMotion, "speeds"))[0]),
                        minimum=0.0)
     schedule = _speed_schedule(sec)
     speed_times, speeds = schedule if schedule is not None else ([0.0], [speed])
@@ -953,11 +508,11 @@ def _ship(sec: _Section, t_end: float = 100.0) -> Any:
 def _kind(name: str, table: Any, choices: tuple[str, ...]) -> str:
     """``<name>.type`` (the first of ``choices`` when not given)."""
     if isinstance(table, Mapping) and "type" in table:
-        return _Section(name, {"type": table["type"]}, ("type",)).string("type", choices=choices)
+        return Section(name, {"type": table["type"]}, ("type",)).string("type", choices=choices)
     return choices[0]
 
 
-def _gains(sec: _Section, key: str, default: tuple[float, ...], strict: bool,
+def _gains(sec: Section, key: str, default: tuple[float, ...], strict: bool,
            what: str) -> tuple[float, ...]:
     """Three gains (> 0 if ``strict``, else >= 0)."""
     g = sec.vector(key, list(default), length=3)
@@ -970,18 +525,16 @@ def _gains(sec: _Section, key: str, default: tuple[float, ...], strict: bool,
 
 def _command(table: Any) -> Any:
     """The commands (depth m, pitch rad) of ``[command]``."""
-    from towjax.closed_loop import SineDepthCommand
-
     kind = _kind("command", table, ("sine", "schedule"))
     if kind == "sine":
-        sec = _Section("command", table, SINE_KEYS)
+        sec = Section("command", table, SINE_KEYS)
         d = SineDepthCommand()
         return SineDepthCommand(
             h0=sec.number("h0", d.h0), amplitude=sec.number("amplitude_m", d.amplitude),
             period=sec.number("period_s", d.period, minimum=0.0, strict=True),
             start=sec.number("start_s", d.start),
             pitch=math.radians(sec.number("pitch_deg", math.degrees(d.pitch))))
-    sec = _Section("command", table, SCHEDULE_KEYS)
+    sec = Section("command", table, SCHEDULE_KEYS)
     shape = sec.string("interpolation", "linear", choices=("linear", "cosine"))
     f = sec.field("points")
     if not sec.has("points"):
@@ -995,9 +548,9 @@ def _command(table: Any) -> Any:
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != 3:
             raise ConfigError(f"{f}[{i}]", row, "expected a row [t_s, depth_m, pitch_deg]")
-        times.append(_number(f"{f}[{i}][0]", row[0]))
-        values.append([_number(f"{f}[{i}][1]", row[1]),
-                       math.radians(_number(f"{f}[{i}][2]", row[2]))])
+        times.append(number(f"{f}[{i}][0]", row[0]))
+        values.append([number(f"{f}[{i}][1]", row[1]),
+                       math.radians(number(f"{f}[{i}][2]", row[2]))])
     if any(b <= a for a, b in zip(times, times[1:], strict=False)):
         raise ConfigError(f, rows, "knot times (first entries) must be strictly increasing")
     return Schedule(times=jnp.asarray(times, dtype=float),
@@ -1006,16 +559,13 @@ def _command(table: Any) -> Any:
 
 def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
     """The :class:`~towjax.closed_loop.ControlLoop` of ``[controller]``/``[command]``, or None."""
-    from towjax import controller as ctl
-    from towjax.closed_loop import ControlLoop
-
     has_ctl, has_cmd = "controller" in data, "command" in data
     if not has_ctl and not has_cmd:
         return None
     table = data.get("controller", {})
     kind = _kind("controller", table, ("fuzzy", "pid", "none"))
     if kind == "none":
-        _Section("controller", table, ("type",))
+        Section("controller", table, ("type",))
     name = "controller" if has_ctl else "command"
     if not isinstance(terminal, Vehicle):
         raise ConfigError(name, data[name], 'only a vehicle has a controller '
@@ -1029,7 +579,7 @@ def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
         raise ConfigError("controller.type", kind,
                           "the controller sets two movable fins (main wing and tail), but "
                           f"the vehicle has {len(terminal.control_names)}")
-    sec = _Section("controller", table, FUZZY_KEYS if kind == "fuzzy" else PID_KEYS)
+    sec = Section("controller", table, FUZZY_KEYS if kind == "fuzzy" else PID_KEYS)
     start = sec.number("start_s", 300.0)
     limit = math.radians(sec.number("delta_limit_deg", 25.0, minimum=0.0, strict=True,
                                     maximum=90.0))
@@ -1044,12 +594,11 @@ def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
         pKE, pKD, pKU = _gains(sec, "pitch_gains", presets.PAPER_GAINS["pitch_per_deg"], True,
                                "K_E grades/deg, K_D grades/(deg/s), K_U deg/grade")
         smoothing = sec.number("smoothing", ctl.DEFAULT_SMOOTHING, minimum=0.0, strict=True)
-        per_rad = 1.0 / math.radians(1.0)
+        depth_gains, pitch_gains = ctl.gains_from_config_units((dKE, dKD, dKU),
+                                                               (pKE, pKD, pKU))
         params = ctl.fuzzy_params(
-            mode=mode, table=rule_table, output_form=form,
-            depth_gains=(dKE, dKD, math.radians(dKU)),
-            pitch_gains=(pKE * per_rad, pKD * per_rad, math.radians(pKU)),
-            smoothing=smoothing, **limits)
+            mode=mode, table=rule_table, output_form=form, depth_gains=depth_gains,
+            pitch_gains=pitch_gains, smoothing=smoothing, **limits)
     else:
         g = presets.PAPER_PID_GAINS
         default_depth = tuple(g[k][0] for k in ("kp_deg", "ki_deg", "kd_deg"))
@@ -1063,7 +612,7 @@ def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
     return ControlLoop(params, commands, start)
 
 
-def _rows(sec: _Section, key: str, width: int, what: str) -> list[list[float]]:
+def _rows(sec: Section, key: str, width: int, what: str) -> list[list[float]]:
     """A non-empty array of rows of ``width`` finite numbers."""
     f = sec.field(key)
     rows = sec.table[key]
@@ -1073,11 +622,11 @@ def _rows(sec: _Section, key: str, width: int, what: str) -> list[list[float]]:
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != width:
             raise ConfigError(f"{f}[{i}]", row, f"expected a row {what}")
-        out.append([_number(f"{f}[{i}][{j}]", x) for j, x in enumerate(row)])
+        out.append([number(f"{f}[{i}][{j}]", x) for j, x in enumerate(row)])
     return out
 
 
-def _current_required(sec: _Section, key: str, kind: str, what: str) -> None:
+def _current_required(sec: Section, key: str, kind: str, what: str) -> None:
     if not sec.has(key):
         raise ConfigError(sec.field(key), None, f'required when {sec.name}.type = "{kind}" '
                           f"({what})")
@@ -1091,7 +640,7 @@ def _current(table: Any, t_end: float = 100.0, name: str = "current",
     ``name`` the section's dotted name (``current.profile`` for a nested profile).
     """
     kind = _kind(name, table, allowed)
-    sec = _Section(name, table, CURRENT_TYPE_KEYS[kind])
+    sec = Section(name, table, CURRENT_TYPE_KEYS[kind])
     if kind == "uniform":
         return UniformCurrent(jnp.asarray(sec.vector("velocity", [0.0, 0.0, 0.0], length=3),
                                           dtype=float))
@@ -1179,10 +728,10 @@ def _run_t_end(data: Mapping[str, Any]) -> float:
     v = sim.get("t_end") if isinstance(sim, Mapping) else None
     if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0:
         return float(v)
-    return float(_default(RunConfig, "t_end"))
+    return float(field_default(RunConfig, "t_end"))
 
 
-def _output(sec: _Section) -> OutputSettings:
+def _output(sec: Section) -> OutputSettings:
     times = sec.vector("snapshot_times", None, minimum=0.0)
     return OutputSettings(directory=sec.string("directory", None),
                           plots=sec.boolean("plots", True),
@@ -1210,8 +759,8 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
             raise ConfigError(name, value, f"unknown {what}; allowed sections: "
                               + ", ".join(f"[{s}]" for s in SECTIONS))
 
-    def section(name: str, keys: tuple[str, ...]) -> _Section:
-        return _Section(name, data.get(name, {}), keys)
+    def section(name: str, keys: tuple[str, ...]) -> Section:
+        return Section(name, data.get(name, {}), keys)
 
     base_dir = None if source is None else Path(source).parent
     body_table = data.get("body", {})
@@ -1224,39 +773,27 @@ def config_from_dict(data: Mapping[str, Any], source: str | os.PathLike | None =
     current = _current(data.get("current", {}), t_end_hint)
     system = validate_system(TowSystem(cable=cable, terminal=body, ship=ship, water=water,
                                        current=current))
-    preset = (_Section("body", body_table, VEHICLE_KEYS).string("preset", "paper")
+    preset = (Section("body", body_table, VEHICLE_KEYS).string("preset", "paper")
               if is_vehicle else None)
     inputs = _controls(section("controls", CONTROLS_KEYS), body, preset,
                        _ship_interpolation(data.get("ship", {})))
     loop = _loop(data, body)
 
     sim = section("simulation", SIMULATION_KEYS)
-    dt = sim.number("dt", _default(RunConfig, "dt"), minimum=0.0, strict=True)
-    t_end = sim.number("t_end", _default(RunConfig, "t_end"), minimum=0.0, strict=True)
-    interval = sim.number("output_interval", _default(RunConfig, "output_interval"),
+    dt = sim.number("dt", field_default(RunConfig, "dt"), minimum=0.0, strict=True)
+    t_end = sim.number("t_end", field_default(RunConfig, "t_end"), minimum=0.0, strict=True)
+    interval = sim.number("output_interval", field_default(RunConfig, "output_interval"),
                           minimum=0.0, strict=True)
     scheme = make_scheme(sim.string("scheme", "box"), sim.number("rho_inf", None))
     newton = NewtonOptions(
-        tol=sim.number("newton_tol", _default(NewtonOptions, "tol"), minimum=0.0, strict=True),
+        tol=sim.number("newton_tol", field_default(NewtonOptions, "tol"), minimum=0.0, strict=True),
         max_iterations=sim.integer("max_newton_iterations",
-                                   _default(NewtonOptions, "max_iterations"), minimum=1))
+                                   field_default(NewtonOptions, "max_iterations"), minimum=1))
     output = _output(section("output", OUTPUT_KEYS))
     return RunConfig(system=system, dt=dt, t_end=t_end, output_interval=interval,
                      scheme=scheme, newton=newton, output=output,
                      source=None if source is None else str(source), inputs=inputs,
                      loop=loop)
-
-
-def _tomllib():
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover (Python 3.10)
-        try:
-            import tomli as tomllib
-        except ImportError as exc:
-            raise ConfigError("config", "tomli", "reading TOML on Python < 3.11 needs the "
-                              "'tomli' package (pip install tomli)") from exc
-    return tomllib
 
 
 def load_config(path: str | os.PathLike) -> RunConfig:
@@ -1268,75 +805,3 @@ def load_config(path: str | os.PathLike) -> RunConfig:
     """
     data = read_toml(path)
     return config_from_dict(data, source=str(path))
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        v = float(value)
-        if not math.isfinite(v):
-            return "inf" if v > 0 else "-inf" if v < 0 else "nan"
-        return repr(v)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list | tuple | np.ndarray):
-        return "[" + ", ".join(_toml_value(v) for v in list(value)) + "]"
-    raise ConfigError("config", value, f"cannot write a {type(value).__name__} to TOML")
-
-
-def dump_toml(data: Mapping[str, Any]) -> str:
-    """A TOML document for ``data`` (sections of scalars, arrays, sub-tables and arrays of
-    tables, as :func:`load_config` reads them). Used to write tuned configurations."""
-    lines: list[str] = []
-
-    def table(prefix: str, tab: Mapping[str, Any], header: str | None) -> None:
-        plain = {k: v for k, v in tab.items() if not isinstance(v, Mapping)
-                 and not (isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v))}
-        if header is not None:
-            lines.append("")
-            lines.append(header)
-        for k, v in plain.items():
-            lines.append(f"{k} = {_toml_value(v)}")
-        for k, v in tab.items():
-            if k in plain:
-                continue
-            name = f"{prefix}.{k}" if prefix else k
-            if isinstance(v, Mapping):
-                table(name, v, f"[{name}]")
-            else:
-                for item in v:
-                    table(name, item, f"[[{name}]]")
-
-    table("", data, None)
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def read_toml(path: str | os.PathLike) -> dict:
-    """The parsed TOML document at ``path``.
-
-    The file must be UTF-8 text (TOML's encoding; a leading byte-order mark is
-    accepted). Raises ConfigError if it is missing, not a regular file, unreadable, not
-    UTF-8, or not valid TOML.
-    """
-    p = Path(path)
-    tomllib = _tomllib()
-    if not p.is_file():
-        raise ConfigError("config", str(path), "no such file" if not p.exists()
-                          else "not a regular file")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError("config", str(path), f"cannot be read: {exc.strerror}") from exc
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise ConfigError("config", str(path), f"is not UTF-8 text (byte 0x{raw[exc.start]:02x} "
-                          f"on line {line}); TOML files are UTF-8") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("config", str(path), f"not valid TOML: {exc}") from exc
