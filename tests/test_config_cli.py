@@ -504,5 +504,6 @@ def test_no_module_imports_another_modules_private_names():
                         and node.module.split(".")[0] in ("towjax", "tuning")):
                     found += [f"{path.relative_to(root)}:{node.lineno} {node.module}.{a.name}"
                               for a in node.names if a.name.startswith("_")
+                              and not a.name.endswith("__")  # __version__
                               and f"{node.module}.{a.name}" not in modules]
     assert not found, found

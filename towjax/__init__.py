@@ -18,6 +18,7 @@ from towjax import _cache  # noqa: E402
 compilation_cache_dir = _cache.enable()
 
 from towjax import montecarlo, presets  # noqa: E402
+from towjax._version import __version__  # noqa: E402, F401  (towjax.__version__)
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
 from towjax.currents import (  # noqa: E402
@@ -92,4 +93,4 @@ __all__ = [
     "steady_state",
     "validate_system",
 ]
-__version__ = "0.1.0"
+

@@ -70,6 +70,7 @@ from typing import Any
 
 import numpy as np
 
+from towjax.presets import paper_vehicle
 from towjax.vehicle import HORIZONTAL, Fin, Vehicle
 from towjax.water import Water
 
@@ -634,8 +635,6 @@ def paper_vehicle_table(path: str | Path, resolution: int = DEFAULT_RESOLUTION) 
     cached to ``path`` (:func:`cache_added_mass`); returns the comparison with strip theory
     as text (:func:`format_comparison`) under a line naming the mesh and the solve times
     (``towjax bem``)."""
-    from towjax.presets import paper_vehicle
-
     vehicle, water = paper_vehicle(), Water(1025.0, 9.81)
     cpt = _capytaine()
     t0 = time.perf_counter()

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from towjax._version import __version__
 from towjax.errors import ConvergenceError, OutOfWaterError, RunInterrupted, SlackCableError
 from towjax.files import CSV_FORMAT, write_csv  # noqa: F401 (CSV_FORMAT: re-exported)
 from towjax.frames import tangent
@@ -288,11 +289,9 @@ def _to_xarray(res: "Results", config: str | None, attrs: dict[str, Any] | None)
                             {"long_name": "inertial axis (Z down)"}),
         "step_time": var(("step",), res.step_t, "s", "time at the end of each step"),
     }
-    import towjax
-
     glob: dict[str, Any] = {
         "title": "towjax run", "Conventions": "CF-1.8",
-        "towjax_version": towjax.__version__, "status": int(res.status),
+        "towjax_version": __version__, "status": int(res.status),
         "status_text": STATUS_TEXT.get(int(res.status), str(res.status)),
         "failure": json.dumps(res.failure), "compile_s": float(res.compile_s),
         "run_s": float(res.run_s),

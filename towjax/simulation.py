@@ -10,7 +10,6 @@ Python entry point raises unless asked not to.
 
 import dataclasses
 import time as _time
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -153,8 +152,8 @@ def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Sc
              options: NewtonOptions, loop, scheme: Scheme, carry: tuple, k0, n_out: int,
              every: int, checkpoint: bool = False, n_valid=None):
     """``n_out`` output intervals of ``every`` steps from the carry at output ``k0``
-    (only the first ``n_valid`` of them when given: the others leave the carry as it
-    is, and their outputs are to be dropped). Returns the carry and (states, per-step
+    (only the first ``n_valid`` of them when given, a traced count: the outputs of the
+    others are zeros, to be dropped). Returns the carry and (states, per-step
     statistics)."""
 
     def one(carry, k):
@@ -200,15 +199,21 @@ def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Sc
     if checkpoint:
         interval = jax.checkpoint(interval)
     if n_valid is None:
-        chunk = interval
-    else:
-        def chunk(carry, k):
-            # A select, not a lax.cond: a conditional around the steps costs the closed
-            # loop ~30 % (measured); the surplus intervals of a last segment are computed
-            # and dropped.
-            new, out = interval(carry, k)
-            return jax.tree_util.tree_map(partial(jnp.where, k - k0 < n_valid), new, carry), out
-    return lax.scan(chunk, carry, k0 + jnp.arange(n_out))
+        return lax.scan(interval, carry, k0 + jnp.arange(n_out))
+    # A segment of simulate: n_valid (traced) intervals written into buffers of n_out,
+    # so one program serves runs of any length (a loop with a traced count: forward
+    # only, which is all simulate needs).
+    shapes = jax.eval_shape(lambda c, k: interval(c, k)[1], carry, k0)
+    buffers = jax.tree_util.tree_map(lambda a: jnp.zeros((n_out, *a.shape), a.dtype), shapes)
+
+    def write(i, carry_buffers):
+        carry, buffers = carry_buffers
+        carry, out = interval(carry, k0 + i)
+        buffers = jax.tree_util.tree_map(
+            lambda b, v: lax.dynamic_update_index_in_dim(b, v, i, 0), buffers, out)
+        return carry, buffers
+
+    return lax.fori_loop(0, jnp.minimum(n_valid, n_out), write, (carry, buffers))
 
 
 def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
@@ -258,11 +263,11 @@ SEGMENT_STEPS = 1000
 
 def segment_outputs(n_out: int, every: int) -> int:
     """Outputs per compiled segment of a run of ``n_out`` outputs of ``every`` steps:
-    about :data:`SEGMENT_STEPS` steps, or for a shorter run the power of two at or
-    above its length, so that runs of any length share a few programs (the surplus
-    intervals of a last segment are computed and dropped)."""
-    full = max(1, SEGMENT_STEPS // every)
-    return full if n_out >= full else min(full, 1 << (n_out - 1).bit_length())
+    about :data:`SEGMENT_STEPS` steps (whole output intervals). The segment computes
+    only the intervals a run still needs (a traced count), so one program serves runs
+    of any length with the same ``every``; ``n_out`` does not change it."""
+    del n_out
+    return max(1, SEGMENT_STEPS // every)
 
 
 #: Compiled runs of this process, by the structure and shapes of their arguments.
