@@ -90,6 +90,7 @@ def run_case(body: str, mode, n_segments: int, t_end: float, repeat: int) -> dic
     import towjax as tj
     from towjax import linalg, simulation
     from towjax import system as sysm
+    from towjax._xla import RUN_COMPILE_OPTIONS
     from towjax.schedules import Schedule, as_schedule
     from towjax.solver import NewtonOptions
 
@@ -103,9 +104,11 @@ def run_case(body: str, mode, n_segments: int, t_end: float, repeat: int) -> dic
     sched = as_schedule(inputs)
     n_out, every = int(round(t_end)), 10
     args = (system, ss.state, ss.scales, jnp.asarray(dt), sched, options, loop)
-    kw = dict(scheme=scheme, n_out=n_out, every=every, progress=False)
+    kw = dict(scheme=scheme, n_out=n_out, every=every)
+    # The whole run as one program (simulate's segments run the same loop, _advance).
+    run = jax.jit(simulation.rollout, static_argnames=("scheme", "n_out", "every", "checkpoint"))
     t0 = time.perf_counter()
-    compiled = simulation._run.lower(*args, **kw).compile()
+    compiled = run.lower(*args, **kw).compile(RUN_COMPILE_OPTIONS)
     compile_s = time.perf_counter() - t0
     runs = []
     for _ in range(repeat):

@@ -10,10 +10,9 @@ from towjax._version import __version__
 from towjax.errors import ConvergenceError, OutOfWaterError, RunInterrupted, SlackCableError
 from towjax.files import CSV_FORMAT, write_csv  # noqa: F401 (CSV_FORMAT: re-exported)
 from towjax.frames import tangent
+from towjax.status import INTERRUPTED, NON_FINITE, NOT_CONVERGED, OK, OUT_OF_WATER, SLACK
 
-#: Status codes of a step.
-OK, NOT_CONVERGED, SLACK, NON_FINITE, OUT_OF_WATER, INTERRUPTED = 0, 1, 2, 3, 4, 5
-#: What each status code means.
+#: What each status code of a run means (the codes: :mod:`towjax.status`).
 STATUS_TEXT = {OK: "ok", NOT_CONVERGED: "Newton did not converge", SLACK: "cable went slack",
                NON_FINITE: "non-finite values",
                OUT_OF_WATER: "the body or the cable rose above the sea surface",

@@ -14,6 +14,18 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from towjax.status import (
+    CONVERGED_CODES,
+    FTOL,
+    GTOL,
+    LINESEARCH,
+    MAXITER,
+    NON_FINITE,
+    RUNNING,
+    STALLED,
+    XTOL,
+)
+
 Array = jax.Array
 PyTree = Any
 Schedule = Callable[[Array], Array]
@@ -21,14 +33,9 @@ Progress = Callable[[int, float, float], None]
 
 # ----------------------------------------------------------------------------- reasons
 
-MAXITER = 0
-GTOL = 1
-FTOL = 2
-XTOL = 3
-NONFINITE = 4
-LINESEARCH = 5
-STALLED = 6
-RUNNING = -1  # the loop has not stopped yet (never in a History)
+# The codes are towjax's one status enumeration (towjax.status): unique across runs
+# and optimisers, 0 never a stop reason.
+NONFINITE = NON_FINITE
 
 REASONS: dict[int, str] = {
     MAXITER: "maxiter",
@@ -50,8 +57,6 @@ REASONS: dict[int, str] = {
 * ``line search failed``: no trial point gave a sufficient decrease.
 * ``stalled``: Levenberg-Marquardt rejected steps until the damping overflowed.
 """
-
-CONVERGED_CODES = (GTOL, FTOL, XTOL)
 
 
 # ----------------------------------------------------------------------------- results
