@@ -9,7 +9,7 @@ import towjax as tj
 from towjax import linalg
 from towjax.simulation import _step_context
 from towjax.solver import NewtonOptions, newton_solve
-from towjax.system import from_solver_layout, step_jacobian, step_residual
+from towjax.system import SOLVER_LAYOUT, from_solver_layout, step_jacobian, step_residual
 
 
 def random_system(rng, n_blocks=40, last=9, zero_leading=True):
@@ -106,7 +106,8 @@ def test_block_jacobian_equals_dense_jacobian(real_step):
 def test_newton_converges_quadratically(real_step):
     res, jac, xy, xz = real_step
     out = newton_solve(res, jac, xy, xz,
-                       NewtonOptions(tol=1e-14, max_iterations=8, reuse_jacobian=False))
+                       NewtonOptions(tol=1e-14, max_iterations=8, reuse_jacobian=False),
+                       layout=SOLVER_LAYOUT)
     h = np.asarray(out.history)
     h = h[np.isfinite(h)]
     assert bool(out.converged)
@@ -124,8 +125,10 @@ def test_newton_converges_quadratically(real_step):
 
 def test_chord_newton_reaches_the_same_solution(real_step):
     res, jac, xy, xz = real_step
-    full = newton_solve(res, jac, xy, xz, NewtonOptions(tol=1e-13, reuse_jacobian=False))
-    chord = newton_solve(res, jac, xy, xz, NewtonOptions(tol=1e-13, max_iterations=30))
+    full = newton_solve(res, jac, xy, xz, NewtonOptions(tol=1e-13, reuse_jacobian=False),
+                        layout=SOLVER_LAYOUT)
+    chord = newton_solve(res, jac, xy, xz, NewtonOptions(tol=1e-13, max_iterations=30),
+                         layout=SOLVER_LAYOUT)
     assert bool(chord.converged) and int(chord.factorizations) <= int(full.factorizations)
     np.testing.assert_allclose(np.asarray(chord.y), np.asarray(full.y), atol=1e-11)
 

@@ -35,6 +35,7 @@ from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, implicit_solve
 from towjax.steady import SteadyState
 from towjax.system import (
+    SOLVER_LAYOUT,
     Scales,
     State,
     StepContext,
@@ -105,7 +106,7 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
     # Predictor: linear extrapolation with the carried rates.
     res = implicit_solve(*step_equations(scheme), (system, ctx, scales),
                          (old.y + dt * old.ydot) / y_sc, (old.z + dt * old.zdot) / z_sc, options,
-                         factor, have_factor)
+                         factor, have_factor, layout=SOLVER_LAYOUT)
     new, stats = _finish(scheme, system, old, dt, ctx.ship_velocity, res.y * y_sc,
                          res.z * z_sc, res.converged)
     stats.update(iterations=res.iterations.astype(jnp.int32), residual=res.residual,

@@ -25,7 +25,6 @@ from jax import Array, lax
 
 from towjax import linalg
 from towjax.errors import ConfigError
-from towjax.system import from_solver_layout, to_solver_layout
 
 
 @jax.tree_util.register_dataclass
@@ -76,6 +75,16 @@ class NewtonOptions:
                               "must be an integer >= 1")
 
 
+class Layout(NamedTuple):
+    """How a caller's unknowns (y, z) map to the block-tridiagonal system the solver
+    factors (``blocks`` (K, b) and the ``last`` block): the caller knows its ordering
+    (:data:`towjax.system.SOLVER_LAYOUT` for the cable and its terminal), the solver
+    does not. Both functions must be hashable (they are static arguments)."""
+
+    to_blocks: Callable  # (y, z) -> (blocks, last)
+    from_blocks: Callable  # (blocks, last) -> (y, z)
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class NewtonResult:
@@ -96,10 +105,12 @@ def _norm(rhs: Array, rhs_last: Array) -> Array:
 def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess: Array,
                  options: NewtonOptions, factor: linalg.BlockFactor | None = None,
                  have_factor: Array | bool = False,
-                 member_jacobian: Callable | None = None) -> NewtonResult:
+                 member_jacobian: Callable | None = None, *, layout: Layout) -> NewtonResult:
     """Solve residual(y, z) = 0 by Newton's method from (y_guess, z_guess).
 
     Args:
+        layout: how the caller's unknowns map to the block system (a :class:`Layout`
+            or a pair of its two functions).
         residual: (y, z) -> (rhs, rhs_last), as :func:`towjax.system.step_residual`.
         jacobian: (y, z) -> :class:`~towjax.linalg.BlockTridiagonal`.
         factor: a factorisation to start from (chord Newton); ignored unless
@@ -115,13 +126,15 @@ def newton_solve(residual: Callable, jacobian: Callable, y_guess: Array, z_guess
         have_factor = False
     refresh0 = jnp.logical_not(jnp.asarray(have_factor)) | (not options.reuse_jacobian)
     # The residual has the layout of the unknowns (a square system).
-    rhs0, rhs_last0 = to_solver_layout(jnp.zeros_like(y_guess), jnp.zeros_like(z_guess))
+    layout = Layout(*layout)
+    rhs0, rhs_last0 = layout.to_blocks(jnp.zeros_like(y_guess), jnp.zeros_like(z_guess))
     zero = jnp.int32(0)
     s0 = _Iterate(y=y_guess, z=z_guess, rhs=rhs0, rhs_last=rhs_last0,
                   res=jnp.asarray(jnp.inf), y_try=y_guess, z_try=z_guess,
                   pending=jnp.bool_(True), fresh=jnp.bool_(False), refresh=refresh0, it=zero,
                   nfac=zero, hist=jnp.full(options.max_iterations + 1, jnp.nan))
-    s, fac = _newton_loop(residual, jacobian, options, s0, factor, member_jacobian)
+    s, fac = _newton_loop(residual, jacobian, options, s0, factor, member_jacobian,
+                          layout.from_blocks)
     return NewtonResult(s.y, s.z, s.it, s.nfac, s.res, (s.res <= options.tol)
                         & jnp.isfinite(s.res), s.hist, fac)
 
@@ -175,15 +188,17 @@ def _evaluate(residual: Callable, options: NewtonOptions, s: _Iterate) -> _Itera
                       hist=jnp.where(jnp.arange(s.hist.shape[0]) == s.it, res_new, s.hist))
 
 
-def _propose(s: _Iterate, fac: linalg.BlockFactor, fresh) -> _Iterate:
+def _propose(s: _Iterate, fac: linalg.BlockFactor, fresh, from_blocks: Callable
+             ) -> _Iterate:
     """A Newton update from the accepted iterate with the factor ``fac``: the next trial."""
-    dy, dz = from_solver_layout(*linalg.solve(fac, s.rhs, s.rhs_last))
+    dy, dz = from_blocks(*linalg.solve(fac, s.rhs, s.rhs_last))
     return s._replace(y_try=s.y - dy, z_try=s.z - dz, pending=jnp.bool_(True),
                       fresh=jnp.asarray(fresh), it=s.it + 1)
 
 
 def _newton_loop(residual: Callable, jacobian: Callable, options: NewtonOptions, s0: _Iterate,
-                 factor: linalg.BlockFactor, member_jacobian: Callable | None = None):
+                 factor: linalg.BlockFactor, member_jacobian: Callable | None,
+                 from_blocks: Callable):
     """The Newton loop: chord updates with the carried factor while they contract well,
     and, when they do not, a new factor at the accepted iterate.
 
@@ -238,7 +253,7 @@ def _newton_loop(residual: Callable, jacobian: Callable, options: NewtonOptions,
         def body(s):
             s = _evaluate(residual, options, s)
             return _maybe(_active(options, s) & ~s.refresh,
-                          lambda s: _propose(s, fac, False), s)
+                          lambda s: _propose(s, fac, False, from_blocks), s)
 
         return lax.while_loop(lambda s: s.pending, body, s)
 
@@ -246,7 +261,7 @@ def _newton_loop(residual: Callable, jacobian: Callable, options: NewtonOptions,
         s, fac = c
         need = _active(options, s) & s.refresh
         fac = refresh(s, fac, need)
-        s = _propose(s._replace(nfac=s.nfac + need.astype(jnp.int32)), fac, True)
+        s = _propose(s._replace(nfac=s.nfac + need.astype(jnp.int32)), fac, True, from_blocks)
         return chord(s, fac), fac
 
     return lax.while_loop(lambda c: _active(options, c[0]), episode,
@@ -269,15 +284,17 @@ def _zero_tangent(x):
     return np.zeros(x.shape, dtype=jax.dtypes.float0)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def _implicit(residual, jacobian, options, params, y_guess, z_guess, factor, have_factor):
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
+def _implicit(residual, jacobian, layout, options, params, y_guess, z_guess, factor,
+              have_factor):
     member = None
     if options.batch_axis is not None:
         def member(i, y, z):
             return jacobian(y, z, _member_of(params, i, options.batch_axis))
     return newton_solve(lambda y, z: residual(y, z, params),
                         lambda y, z: jacobian(y, z, params),
-                        y_guess, z_guess, options, factor, have_factor, member)
+                        y_guess, z_guess, options, factor, have_factor, member,
+                        layout=layout)
 
 
 #: Refinement of the implicit derivative's linear solves: stop when the residual of
@@ -321,9 +338,9 @@ def _refine(apply_op: Callable, precondition: Callable, fresh: Callable, b: Arra
 
 
 @_implicit.defjvp
-def _implicit_jvp(residual, jacobian, primals, tangents):
+def _implicit_jvp(residual, jacobian, layout, primals, tangents):
     options, params, y_guess, z_guess, factor, have_factor = primals
-    out = _implicit(residual, jacobian, *primals)
+    out = _implicit(residual, jacobian, layout, *primals)
     y, z = out.y, out.z
     # Implicit function theorem at the solution: J dx = -(dF/dparams) dparams. The
     # guess, the factor and the options only steer the iteration: no tangent.
@@ -351,10 +368,10 @@ def _implicit_jvp(residual, jacobian, primals, tangents):
         return lambda op, b: _refine(op, with_factor(fac), fresh, b, have)
 
     dx = lax.custom_linear_solve(
-        lambda v: flat(*lin(*from_solver_layout(*split(v)))), -flat(*dF),
+        lambda v: flat(*lin(*layout.from_blocks(*split(v)))), -flat(*dF),
         solve=refined(linalg.solve), transpose_solve=refined(linalg.solve_transposed))
     dx = split(dx)
-    dy, dz = from_solver_layout(*dx)
+    dy, dz = layout.from_blocks(*dx)
     t_out = jax.tree_util.tree_map(_zero_tangent, out)
     return out, dataclasses.replace(t_out, y=dy, z=dz)
 
@@ -362,7 +379,7 @@ def _implicit_jvp(residual, jacobian, primals, tangents):
 def implicit_solve(residual: Callable, jacobian: Callable, params, y_guess: Array,
                    z_guess: Array, options: NewtonOptions,
                    factor: linalg.BlockFactor | None = None,
-                   have_factor: Array | bool = False) -> NewtonResult:
+                   have_factor: Array | bool = False, *, layout: Layout) -> NewtonResult:
     """:func:`newton_solve` of ``residual(y, z, params) = 0``, differentiable in ``params``.
 
     The solve itself is not differentiated (no unrolled iterations): derivatives of
@@ -381,9 +398,10 @@ def implicit_solve(residual: Callable, jacobian: Callable, params, y_guess: Arra
         residual: (y, z, params) -> (rhs, rhs_last), as :func:`towjax.system.step_residual`.
         jacobian: (y, z, params) -> :class:`~towjax.linalg.BlockTridiagonal`.
         params: a PyTree of everything the residual depends on (system, step context, ...).
+        layout: how the unknowns map to the block system (:class:`Layout`).
     """
     if factor is None:  # a placeholder with the right shapes (never used unrefreshed)
         factor = linalg.placeholder_factor(y_guess, z_guess)
         have_factor = False
-    return _implicit(residual, jacobian, options, params, y_guess, z_guess, factor,
-                     jnp.asarray(have_factor))
+    return _implicit(residual, jacobian, Layout(*layout), options, params, y_guess, z_guess,
+                     factor, jnp.asarray(have_factor))

@@ -30,6 +30,7 @@ from towjax.schedules import as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, implicit_solve
 from towjax.system import (
+    SOLVER_LAYOUT,
     Scales,
     State,
     StepContext,
@@ -130,7 +131,7 @@ def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, schem
     z_scale, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
 
     res = implicit_solve(*step_equations(scheme, steady=True), (system, ctx, scales),
-                         guess.y / scales.y(), guess.z / z_scale, options)
+                         guess.y / scales.y(), guess.z / z_scale, options, layout=SOLVER_LAYOUT)
     y, z = res.y * scales.y(), res.z * z_scale
     state = dataclasses.replace(guess, y=y, z=z,
                                 positions=node_positions(system.cable, y, guess.ship_position))

@@ -375,3 +375,9 @@ def from_solver_layout(blocks: Array, last: Array) -> tuple[Array, Array]:
     """Inverse of :func:`to_solver_layout`."""
     y = jnp.concatenate([last[None, :6], blocks[::-1]], axis=0)
     return y, last[6:]
+
+
+#: The cable's and terminal's unknowns in the solver's block order, as
+#: (``to_blocks``, ``from_blocks``): the ``layout`` the step and steady solves give
+#: :func:`towjax.solver.newton_solve` / :func:`~towjax.solver.implicit_solve`.
+SOLVER_LAYOUT = (to_solver_layout, from_solver_layout)
