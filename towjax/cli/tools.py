@@ -9,6 +9,7 @@ from towjax import _cache, bem
 from towjax.bem import DEFAULT_RESOLUTION
 from towjax.calibration import RANGES, calibrate_paper_preset
 from towjax.cli.common import info
+from towjax.config import MAX_SEGMENTS
 from towjax.errors import ConfigError, TowjaxError
 
 
@@ -41,6 +42,9 @@ def cmd_bem(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """``towjax calibrate [--segments N]``: the paper preset's displaced volume and CG."""
+    if not 2 <= args.segments <= MAX_SEGMENTS:
+        raise ConfigError("--segments", args.segments,
+                          f"must be an integer from 2 to {MAX_SEGMENTS}")
     info(f"calibrating the paper preset ({args.segments} segments) ...")
     result = calibrate_paper_preset(args.segments)
     print(json.dumps(result, indent=2))
