@@ -70,8 +70,8 @@ def test_paper_scenario_meets_the_papers_claims():
     """The default paper run (N = 100, 1500 s, exact controller, printed table)."""
     from towjax.paper import paper_metrics, run_paper
 
-    res, cmd = run_paper()
-    m = paper_metrics(res, cmd)
+    res = run_paper()
+    m = paper_metrics(res)
     assert m["depth_rms_error_m"] <= 0.5 and m["depth_max_error_m"] <= 1.5
     assert m["pitch_max_abs_deg"] <= 1.0
     assert m["time_at_deflection_limit_frac"] <= 0.05

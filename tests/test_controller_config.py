@@ -214,7 +214,7 @@ def test_paper_metrics_window_must_hold_samples():
         t = np.array([0.0, 1.0])
 
     with pytest.raises(ValueError, match="400"):
-        paper_metrics(R(), np.zeros(2))
+        paper_metrics(R())
 
 
 def test_paper_config_flags_conflict(tmp_path):

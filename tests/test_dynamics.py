@@ -118,7 +118,7 @@ def test_nonconvergence_raises_with_time_and_residual(sphere50, monkeypatch):
         tj.simulate(system, ss, dt=0.1, t_end=5.0, options=opts, progress=True)
     assert isinstance(stop.value, KeyboardInterrupt)
     got = stop.value.results
-    assert got.status == tj.results.INTERRUPTED and stop.value.time == pytest.approx(1.1)
+    assert got.status == tj.status.INTERRUPTED and stop.value.time == pytest.approx(1.1)
     np.testing.assert_array_equal(got.y, r.y[:11])
     assert len(got.t) == 11 and len(got.step_t) == 10
     with pytest.raises(tj.RunInterrupted):
@@ -150,9 +150,9 @@ def test_slack_steady_state_raises():
 def test_a_tow_out_of_the_water_is_flagged(sphere50):
     """The step's status check: the cable mirrored to rise from the tow point (its nodes
     and the body above the surface) is OUT_OF_WATER, the steady state itself is OK."""
-    from towjax.results import OUT_OF_WATER
     from towjax.schemes import BoxScheme
     from towjax.simulation import _finish
+    from towjax.status import OUT_OF_WATER
 
     system, ss = sphere50
     st = ss.state
@@ -210,7 +210,7 @@ def test_ctrl_c_stops_a_run_and_keeps_what_was_computed(tmp_path):
     assert waited < 10.0, waited
     assert "interrupted" in rest and "Traceback" not in err, err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == tj.results.INTERRUPTED
+    assert summary["status"] == tj.status.INTERRUPTED
     assert summary["requested_t_end_s"] == 100000.0
     assert 0.0 < summary["t_end_s"] < 100000.0
     res = tj.Results.load(out / "results.npz")

@@ -19,8 +19,8 @@ import pytest
 
 from towjax import metrics, presets
 from towjax.closed_loop import ControlLoop, SineDepthCommand
+from towjax.problem import closed_loop_run
 from towjax.solver import NewtonOptions
-from towjax.trajectory import closed_loop_run
 from tuning import paths
 
 GROUPS = {

@@ -134,13 +134,16 @@ def test_metrics_against_numpy():
     rng = np.random.default_rng(1)
     depth = 250 + rng.standard_normal(11)
     pitch = jnp.asarray(0.01 * rng.standard_normal(11))
-    traj = Trajectory(t=t, depth=jnp.asarray(depth), pitch=pitch,
-                      roll=jnp.zeros(11), depth_command=jnp.full(11, 250.0),
-                      pitch_command=jnp.zeros(11), deflections=jnp.zeros((11, 2)),
-                      step_deflections=jnp.zeros((10, 2)), dt=jnp.asarray(1.0),
-                      top_tension=jnp.linspace(1e3, 2e3, 11), bottom_tension=jnp.ones(11),
-                      body_position=jnp.zeros((11, 3)), status=jnp.int32(0),
-                      steady_ok=jnp.bool_(True), newton_iterations=jnp.ones(10, jnp.int32))
+    y = jnp.zeros((11, 4, 6)).at[:, -1, 0].set(jnp.linspace(1e3, 2e3, 11)).at[:, 0, 0].set(1.0)
+    body = jnp.zeros((11, 3)).at[:, 2].set(jnp.asarray(depth))
+    traj = Trajectory(t=t, y=y, positions=jnp.zeros((11, 4, 3)), z=jnp.zeros((11, 9)),
+                      body_position=body, ship_position=jnp.zeros((11, 3)),
+                      deflections=jnp.zeros((11, 2)), depth_command=jnp.full(11, 250.0),
+                      pitch_command=jnp.zeros(11), pitch=pitch, roll=jnp.zeros(11), extra={},
+                      step_deflections=jnp.zeros((10, 2)),
+                      newton_iterations=jnp.ones(10, jnp.int32), newton_residual=jnp.zeros(10),
+                      factorizations=jnp.zeros(10, jnp.int32), dt=jnp.asarray(1.0),
+                      status=jnp.int32(0), steady_ok=jnp.bool_(True))
     m = metrics(traj, t_from=4.0, limit=0.4, seabed_depth=300.0)
     e = depth[4:] - 250
     assert abs(float(m["depth_rms_error_m"]) - np.sqrt(np.mean(e**2))) < 1e-12

@@ -73,7 +73,7 @@ import dataclasses, sys
 import numpy as np
 from towjax import presets
 from towjax.closed_loop import ControlLoop, SineDepthCommand
-from towjax.trajectory import closed_loop_run
+from towjax.problem import closed_loop_run
 
 params = presets.paper_controller()  # the paper-exact fuzzy controller
 loop = ControlLoop(params, SineDepthCommand(h0=252.0, amplitude=1.0, period=8.0, start=0.0,

@@ -17,7 +17,7 @@ from towjax import _cache  # noqa: E402
 #: Where compiled programs are kept between runs (None: off); see ``towjax._cache``.
 compilation_cache_dir = _cache.enable()
 
-from towjax import montecarlo, presets  # noqa: E402
+from towjax import montecarlo, presets, status  # noqa: E402, F401
 from towjax._version import __version__  # noqa: E402, F401  (towjax.__version__)
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
@@ -39,14 +39,14 @@ from towjax.errors import (  # noqa: E402
     TowjaxError,
 )
 from towjax.montecarlo import montecarlo as run_montecarlo  # noqa: E402
+from towjax.problem import Problem, closed_loop_run, simulate, solve  # noqa: E402
 from towjax.schedules import Schedule  # noqa: E402
 from towjax.schemes import BoxScheme, GeneralizedAlpha  # noqa: E402
 from towjax.ship import Heave, HeavingShip, ShipMotion, WaypointPath  # noqa: E402
-from towjax.simulation import Results, simulate  # noqa: E402
 from towjax.steady import SteadyState, steady_state  # noqa: E402
 from towjax.system import TowSystem, Water  # noqa: E402
 from towjax.terminals import Anchor, PointBody  # noqa: E402
-from towjax.trajectory import Trajectory, check_trajectory, closed_loop_run  # noqa: E402
+from towjax.trajectory import Results, Trajectory, check_trajectory  # noqa: E402
 from towjax.validation import validate_system  # noqa: E402
 from towjax.vehicle import Fin, Vehicle  # noqa: E402
 
@@ -60,6 +60,8 @@ __all__ = [
     "SumCurrent",
     "TabulatedCurrent",
     "Trajectory",
+    "Problem",
+    "solve",
     "WaypointPath",
     "check_trajectory",
     "closed_loop_run",

@@ -65,6 +65,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from towjax.checks import is_traced
 from towjax.errors import ConfigError
 
 #: The 19 grades of the universe of discourse, -9..9.
@@ -487,8 +488,9 @@ def _plain(value: object) -> object:
 
 
 def validate_params(params: AbstractController) -> None:
-    """Check a controller's parameters at a Python entry point (not inside traced code):
-    its own :meth:`~AbstractController.check`.
+    """Check a controller's parameters at a Python entry point: its own
+    :meth:`~AbstractController.check` (skipped when any parameter is traced, e.g. a
+    controller built inside ``jax.jit``: there is nothing concrete to check).
 
     Raises:
         ConfigError: naming the offending field.
@@ -496,7 +498,8 @@ def validate_params(params: AbstractController) -> None:
     if not isinstance(params, AbstractController):
         raise ConfigError("controller", type(params).__name__,
                           "a controller (FuzzyParams, PIDParams: an AbstractController)")
-    params.check()
+    if not is_traced(params):
+        params.check()
 
 
 # --------------------------------------------------------------------------- inference

@@ -1,5 +1,5 @@
 """Writing result files: CSV columns and strict JSON (the edge of the package: the
-command line, the paper's outputs, Results and the tuning studies all write through
+command line, the paper's outputs, trajectories and the tuning studies all write through
 these, so every file has the same format)."""
 
 import json

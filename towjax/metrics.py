@@ -1,17 +1,25 @@
-"""Scalar measures of a :class:`~towjax.trajectory.Trajectory` (traceable, vmappable).
+"""Scalar measures of a :class:`~towjax.trajectory.Trajectory`: the one place where
+reports and objectives get their numbers.
 
-Two kinds:
+Side by side:
 
-- *metrics* (:func:`metrics`): the numbers a report quotes, hard max/abs and all,
-  with the same keys as ``towjax paper``'s summary;
-- *smooth measures* (:func:`depth_rms`, :func:`smooth_max_abs`, ...): differentiable
-  versions for objectives (see :mod:`tuning.objectives`).
+- *metrics* (:func:`metrics`, traceable and vmappable): the numbers a report quotes,
+  hard max/abs and all; :func:`report` is the same dict as Python numbers for one
+  concrete run, with the correlation of the first control with the command and the
+  timings (``towjax paper``'s ``summary.json``, ``Scenario.evaluate``, the tuning
+  summaries; the Monte Carlo statistics are :func:`metrics` of every member);
+- *smooth twins* (:func:`depth_rms`, :func:`smooth_max_abs`, the penalties): the
+  differentiable versions objectives use (:mod:`tuning.objectives`).
+
+Deflections are measured as applied, step by step (``step_deflections``): the
+fraction of time at a limit counts steps.
 
 All take a time window ``t_from <= t <= t_to`` (s): the paper evaluates from 400 s,
 100 s after the controller is switched on.
 """
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from towjax.trajectory import Trajectory
@@ -134,4 +142,34 @@ def metrics(traj: Trajectory, t_from: float = 400.0, limit: float | None = None,
         out["time_at_deflection_limit_frac"] = _wmean(at.astype(sw.dtype), sw)
     if seabed_depth is not None:
         out["min_seabed_clearance_m"] = jnp.min(seabed_depth - traj.depth)
+    return out
+
+
+def command_correlation(traj: Trajectory, t_from: float = 400.0, index: int = 0) -> Array:
+    """Correlation coefficient of control ``index``'s deflection with the commanded depth
+    over the window (output times; the paper: the main wing's is negative, a deeper
+    command means less lift)."""
+    w = window(traj, t_from)
+    u, c = traj.deflections[:, index], traj.depth_command
+    du, dc = u - _wmean(u, w), c - _wmean(c, w)
+    return _wmean(du * dc, w) / jnp.sqrt(_wmean(du**2, w) * _wmean(dc**2, w))
+
+
+def report(traj: Trajectory, t_from: float = 400.0, limit: float | None = None,
+           seabed_depth: float | None = None, control_names: tuple[str, ...] = ()) -> dict:
+    """:func:`metrics` of one concrete run as Python numbers (JSON-ready), with
+    ``{name}_corr_with_cmd`` (:func:`command_correlation` of the first control, named
+    by ``control_names[0]``, e.g. ``delta_main``) and the run's ``compile_s``, ``run_s``.
+
+    Raises ValueError when no output time lies in the window (``t >= t_from``, s)."""
+    t = np.asarray(traj.t)
+    if not np.any(t >= t_from - 1e-9):
+        raise ValueError(f"no output time at or after {t_from:g} s (run ends at "
+                         f"{float(t[-1]):g} s)")
+    out = {k: np.asarray(v).item() for k, v in
+           metrics(traj, t_from=t_from, limit=limit, seabed_depth=seabed_depth).items()}
+    if control_names and np.shape(traj.deflections)[-1] > 0:
+        corr = command_correlation(traj, t_from)
+        out[f"{control_names[0]}_corr_with_cmd"] = float(corr)
+    out["compile_s"], out["run_s"] = float(traj.compile_s), float(traj.run_s)
     return out

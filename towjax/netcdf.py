@@ -1,5 +1,5 @@
-"""NetCDF files of :class:`~towjax.results.Results` (the optional extra ``towjax[netcdf]``:
-xarray and netCDF4), through :meth:`~towjax.results.Results.to_xarray`'s Dataset.
+"""NetCDF files of :class:`~towjax.trajectory.Trajectory` (the optional extra ``towjax[netcdf]``:
+xarray and netCDF4), through :meth:`~towjax.trajectory.Trajectory.to_xarray`'s Dataset.
 
 Dimensions ``time`` (outputs, s), ``node`` (cable nodes, 0 at the body end), ``step``
 (time steps), ``axis`` (X, Y, Z: inertial, Z down), ``unknown`` (the terminal's) and
@@ -10,7 +10,7 @@ attributes, and so is the configuration the run came from when it is given.
 
 from typing import Any
 
-from towjax.results import Results
+from towjax.trajectory import Trajectory
 
 #: What to install when xarray is missing.
 INSTALL_HINT = "pip install 'towjax[netcdf]' (xarray and netCDF4)"
@@ -33,15 +33,15 @@ def available() -> bool:
     return True
 
 
-def write(res: Results, path, config: str | None = None,
+def write(res: Trajectory, path, config: str | None = None,
           attrs: dict[str, Any] | None = None) -> None:
-    """Write ``res`` to the NetCDF file ``path`` (:meth:`Results.to_xarray`'s Dataset)."""
+    """Write ``res`` to the NetCDF file ``path`` (:meth:`Trajectory.to_xarray`'s Dataset)."""
     _xarray()
     res.to_xarray(config=config, attrs=attrs).to_netcdf(path)
 
 
-def read(path) -> Results:
-    """Read a NetCDF file written by :func:`write` back into :class:`Results`."""
+def read(path) -> Trajectory:
+    """Read a NetCDF file written by :func:`write` back into :class:`Trajectory`."""
     xr = _xarray()
     with xr.open_dataset(path) as ds:
-        return Results.from_xarray(ds.load())
+        return Trajectory.from_xarray(ds.load())

@@ -12,64 +12,42 @@ section; ``examples/paper.toml`` is the same scenario as the default.
 
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from towjax import presets
 from towjax.errors import ConfigError
 from towjax.files import write_csv, write_json
-from towjax.results import Results
-from towjax.simulation import simulate
-from towjax.steady import steady_state
+from towjax.metrics import report
+from towjax.problem import Problem, solve
+from towjax.trajectory import Trajectory
 
 METRICS_FROM_S = 400.0
 
 
 def run_paper(n_segments: int = 100, t_end: float = 1500.0, mode: str = "exact",
               table: str = "printed", controller: str = "fuzzy", progress: bool = False
-              ) -> tuple[Results, np.ndarray]:
-    """Steady state and closed-loop run; returns (results, commanded depth at output times).
+              ) -> Trajectory:
+    """Steady state and closed-loop run of the paper's scenario (its commands are the
+    trajectory's ``depth_command``, ``pitch_command``).
 
     ``controller`` "fuzzy" (``mode`` exact|smooth, ``table`` printed|monotone) or "pid"
     (the baseline of :func:`towjax.presets.paper_pid`).
     """
-    system = presets.paper(n_segments)
-    d = presets.paper_deflections()
-    ss = steady_state(system, inputs=d)
     params = (presets.paper_pid() if controller == "pid"
               else presets.paper_controller(mode=mode, table=table))
-    loop = presets.paper_loop(params)
-    res = simulate(system, ss, dt=0.1, t_end=t_end, output_interval=1.0, inputs=d, loop=loop,
-                   progress=progress)
-    cmd = np.asarray(jax.vmap(loop.commands.at)(jnp.asarray(res.t)))[:, 0]
-    return res, cmd
+    return solve(Problem(presets.paper(n_segments), 0.1, t_end, 1.0,
+                         presets.paper_deflections(), presets.paper_loop(params)),
+                 progress=progress)
 
 
-def run_config(cfg, progress: bool = False) -> tuple[Results, np.ndarray]:
-    """:func:`run_paper` for a :class:`~towjax.config.RunConfig` with a loop (``cfg.loop``).
-
-    Steady state at ``cfg.inputs``, then the closed-loop run with the configured time
-    stepping; returns (results, commanded depth at the output times).
-    """
+def run_config(cfg, progress: bool = False) -> Trajectory:
+    """:func:`run_paper` for a :class:`~towjax.config.RunConfig` with a loop (``cfg.loop``):
+    the steady state at ``cfg.inputs``, then the closed-loop run with the configured time
+    stepping (:meth:`~towjax.config.RunConfig.problem`)."""
     if cfg.loop is None:
         raise ConfigError("controller", None, "the configuration has no [controller] "
                           '(type "fuzzy" or "pid"): nothing to close the loop')
-    ss = steady_state(cfg.system, scheme=cfg.scheme, inputs=cfg.inputs)
-    res = simulate(cfg.system, ss, dt=cfg.dt, t_end=cfg.t_end,
-                   output_interval=cfg.output_interval, scheme=cfg.scheme, options=cfg.newton,
-                   inputs=cfg.inputs, loop=cfg.loop, progress=progress)
-    return res, commanded_depth(cfg.loop, res.t)
-
-
-def commands_at(loop, t: np.ndarray) -> np.ndarray:
-    """The loop's commands at the times ``t`` (s): (n, 2) array of (depth m, pitch rad)."""
-    return np.asarray(jax.vmap(loop.commands.at)(jnp.asarray(t, dtype=float)))
-
-
-def commanded_depth(loop, t: np.ndarray) -> np.ndarray:
-    """The loop's commanded depth (m) at the times ``t`` (s)."""
-    return commands_at(loop, t)[:, 0]
+    return solve(cfg.problem(), progress=progress)
 
 
 def loop_limit_deg(loop) -> float:
@@ -90,35 +68,23 @@ def metrics_window_start(loop, t_end: float) -> float | None:
     return on if on <= t_end else None
 
 
-def paper_metrics(res: Results, cmd: np.ndarray, limit_deg: float = 25.0,
+def paper_metrics(traj: Trajectory, limit_deg: float = 25.0,
                   from_s: float = METRICS_FROM_S) -> dict:
-    """The paper's findings made measurable (t >= ``from_s``, 400 s by default)."""
-    m = res.t >= from_s
-    if not np.any(m):
-        raise ValueError(f"no output time at or after {from_s:g} s (run ends at "
-                         f"{float(res.t[-1]):g} s)")
-    err = res.depth[m] - cmd[m]
-    dm, dt = res.extra["delta_main_deg"][m], res.extra["delta_tail_deg"][m]
-    at_limit = (np.abs(dm) >= limit_deg - 1e-6) | (np.abs(dt) >= limit_deg - 1e-6)
-    return {
-        "depth_rms_error_m": float(np.sqrt(np.mean(err**2))),
-        "depth_max_error_m": float(np.max(np.abs(err))),
-        "pitch_max_abs_deg": float(np.max(np.abs(res.extra["pitch_deg"][m]))),
-        "delta_main_corr_with_cmd": float(np.corrcoef(dm, cmd[m])[0, 1]),
-        "time_at_deflection_limit_frac": float(np.mean(at_limit)),
-        "newton_max_iterations": int(res.newton_iterations.max()),
-        "compile_s": float(res.compile_s), "run_s": float(res.run_s),
-    }
+    """The paper's findings made measurable (t >= ``from_s``, 400 s by default): the
+    report of :func:`towjax.metrics.report` with the deflection limit ``limit_deg``
+    (deg) and the first control's correlation with the command as
+    ``delta_main_corr_with_cmd`` (the paper's main wing)."""
+    return report(traj, t_from=from_s, limit=float(np.radians(limit_deg)),
+                  control_names=("delta_main",))
 
 
-def write_outputs(res: Results, cmd: np.ndarray, out: Path, *, start_s: float = 300.0,
-                  limit_deg: float = 25.0, from_s: float = METRICS_FROM_S,
-                  pitch_cmd_deg: np.ndarray | None = None) -> dict:
+def write_outputs(res: Trajectory, out: Path, *, start_s: float = 300.0,
+                  limit_deg: float = 25.0, from_s: float = METRICS_FROM_S) -> dict:
     """Figures 5-8, the combined figure, timeseries.csv and summary.json in ``out``.
 
     ``start_s``: the controller's switch-on (marked in the figures); ``limit_deg``,
-    ``from_s``: as for :func:`paper_metrics`; ``pitch_cmd_deg``: commanded pitch at
-    the output times (None: 0).
+    ``from_s``: as for :func:`paper_metrics`. The commanded depth and pitch are the
+    trajectory's.
     """
     import matplotlib
 
@@ -126,8 +92,8 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path, *, start_s: float = 
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    t = res.t
-    pitch_cmd = np.zeros_like(t) if pitch_cmd_deg is None else pitch_cmd_deg
+    t, cmd = res.t, res.depth_command
+    pitch_cmd = np.degrees(res.pitch_command)
     panels = [
         ("fig5_depth.png", "Fig. 5  Depth trajectory control", "depth h (m)",
          [(res.depth, "simulated"), (cmd, "commanded")], True),
@@ -167,6 +133,6 @@ def write_outputs(res: Results, cmd: np.ndarray, out: Path, *, start_s: float = 
             "delta_tail_deg": res.extra["delta_tail_deg"], "top_tension_N": res.top_tension,
             "bottom_tension_N": res.bottom_tension, "layback_m": res.layback}
     write_csv(out / "timeseries.csv", cols)
-    summary = paper_metrics(res, cmd, limit_deg=limit_deg, from_s=from_s)
+    summary = paper_metrics(res, limit_deg=limit_deg, from_s=from_s)
     write_json(out / "summary.json", summary)
     return summary

@@ -57,7 +57,7 @@ def plot_cable_snapshots(results: Any, times: Sequence[float] | None = None, ax:
     """Cable shapes at several times: horizontal distance from the tow point vs depth.
 
     Args:
-        results: :class:`~towjax.results.Results` of a run.
+        results: :class:`~towjax.trajectory.Trajectory` of a run.
         times: times (s) to draw; each is drawn at the nearest output time
             (default: six evenly spaced output times, first and last included).
         ax: axes to draw on (default: a new figure).
@@ -93,7 +93,7 @@ def plot_time_histories(results: Any, fig: Any = None):
     fin deflections.
 
     Args:
-        results: :class:`~towjax.results.Results` of a run.
+        results: :class:`~towjax.trajectory.Trajectory` of a run.
         fig: an empty figure to draw on (default: a new one).
 
     Returns:

@@ -18,22 +18,13 @@ from jax import Array, lax
 
 from towjax import linalg
 from towjax._xla import RUN_COMPILE_OPTIONS, outer_loop_boundary
-from towjax.errors import ConfigError, RunInterrupted
+from towjax.errors import RunInterrupted
 from towjax.linalg import BlockFactor
 from towjax.progress import ProgressBar
-from towjax.results import (  # noqa: F401
-    INTERRUPTED,
-    NON_FINITE,
-    NOT_CONVERGED,
-    OK,
-    OUT_OF_WATER,
-    SLACK,
-    Results,
-)
-from towjax.schedules import Schedule, as_schedule
-from towjax.schemes import BoxScheme, Scheme
+from towjax.schedules import Schedule
+from towjax.schemes import Scheme
 from towjax.solver import NewtonOptions, implicit_solve
-from towjax.steady import SteadyState
+from towjax.status import INTERRUPTED, NON_FINITE, NOT_CONVERGED, OK, OUT_OF_WATER, SLACK
 from towjax.system import (
     SOLVER_LAYOUT,
     Scales,
@@ -45,7 +36,6 @@ from towjax.system import (
     prepared,
     step_equations,
 )
-from towjax.validation import time_grid, validate_inputs, validate_system
 
 
 def _step_context(system: TowSystem, scheme: Scheme, old: State, dt: Array,
@@ -311,71 +301,26 @@ def _frozen(last: tuple, n: int, every: int, dt: float) -> tuple:
     return frozen, (*zeros, deflections)
 
 
-def _check_initial(system: TowSystem, initial: SteadyState) -> None:
-    """``initial`` is a steady state of this system: same nodes, same terminal."""
-    if not isinstance(initial, SteadyState):
-        raise ConfigError("initial", type(initial).__name__,
-                          "must be a SteadyState (from towjax.steady_state)")
-    y, z = initial.state.y, initial.state.z
-    nodes = system.cable.n_segments + 1
-    n_z = system.terminal.n_unknowns
-    if jnp.shape(y) != (nodes, 6) or jnp.shape(z) != (n_z,):
-        raise ConfigError("initial", f"a steady state of {jnp.shape(y)[0] - 1} segments and "
-                          f"{jnp.shape(z)[0]} terminal unknowns",
-                          f"belongs to another system: this one has {nodes - 1} segments and "
-                          f"{n_z} terminal unknowns ({type(system.terminal).__name__})")
+def run_segments(system: TowSystem, state0: State, scales: Scales, dt: float,
+                 inputs: Schedule, options: NewtonOptions, loop, scheme: Scheme, n_out: int,
+                 every: int, progress: bool = False) -> tuple:
+    """The run of :func:`towjax.solve` on concrete values: ``n_out`` outputs of
+    ``every`` steps in segments of one compiled program (:func:`segment_outputs`).
 
-
-def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float,
-             output_interval: float | None = None, scheme: Scheme | None = None,
-             options: NewtonOptions | None = None, inputs=None,
-             raise_on_failure: bool = True, progress: bool = False, loop=None) -> Results:
-    """Run the dynamic simulation from ``initial`` (usually :func:`steady_state`'s result).
-
-    Args:
-        system: the towed system (ship motion, currents, ...).
-        initial: starting configuration.
-        dt: time step, s.
-        t_end: duration, s (a whole number of output intervals).
-        output_interval: spacing of stored snapshots, s (a multiple of dt; default dt).
-        scheme: :class:`BoxScheme` (default) or :class:`GeneralizedAlpha`.
-        options: Newton options.
-        inputs: terminal inputs (e.g. control deflections in rad, in the order of
-            ``Vehicle.control_names``): an array (constant) or a
-            :class:`~towjax.schedules.Schedule` (a function of time).
-        raise_on_failure: raise :class:`ConvergenceError` / :class:`SlackCableError` /
-            :class:`OutOfWaterError` on the first failed step (else return the results,
-            flagged, the state frozen after the failure: those steps are not computed).
-        progress: print a progress bar to stderr (:class:`towjax.progress.ProgressBar`).
-
-    The run is computed in segments of about :data:`SEGMENT_STEPS` steps (one compiled
-    program); Ctrl-C stops it at the end of the current segment and raises
-    :class:`towjax.errors.RunInterrupted`, whose ``results`` hold the outputs computed
-    until then.
-        loop: a closed control loop (see :mod:`towjax.closed_loop`): after every step it
-            measures the solved state (``terminal.measure``) and sets the deflections of
-            the next step (the paper's flow chart, steps 3-9); ``inputs`` then gives the
-            deflections before the first decision (the trim).
+    Between segments Python draws the progress bar and sees Ctrl-C; after a failure
+    the rest of the run is not computed (the state frozen to the end, :func:`_frozen`).
+    Returns NumPy ``(states, stats, status, failure, compile_s, run_s)`` as
+    :func:`rollout` does (``failure`` empty when the run succeeded; after Ctrl-C the
+    status is ``INTERRUPTED`` and the failure's time that of the first step not
+    computed). Raises :class:`RunInterrupted` when interrupted before the first output.
     """
-    validate_system(system)
-    validate_inputs(system.terminal, inputs)
-    _check_initial(system, initial)
-    n_out, every = time_grid(dt, t_end, output_interval,
-                             n_nodes=system.cable.n_segments + 1)
-    dt = float(dt)
-    scheme = BoxScheme() if scheme is None else scheme
-    options = NewtonOptions() if options is None else options
-    inputs = as_schedule(inputs)
-    state0 = initial.state
-    args = (system, state0, initial.scales, jnp.asarray(dt), inputs, options, loop)
+    args = (system, state0, scales, jnp.asarray(dt), inputs, options, loop)
     seg = segment_outputs(n_out, every)
     compiled, carry, compile_s = _compiled_run(args, dict(scheme=scheme, n_out=seg,
                                                           every=every))
     bar = ProgressBar(n_out) if progress else None
     t1 = _time.perf_counter()
     pieces, done, status = [], 0, OK
-    # Segment by segment: Python sees Ctrl-C between them; after a failure the rest of
-    # the run is not computed.
     try:
         while done < n_out and status == OK:
             n_valid = min(seg, n_out - done)
@@ -390,7 +335,7 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
         interrupted = True
         done = sum(len(p[0].time) for p in pieces)
         status = int(carry[3]) if pieces else OK
-    t2 = _time.perf_counter()
+    run_s = _time.perf_counter() - t1
     if not pieces:  # interrupted before the first output
         raise RunInterrupted(float(state0.time))
     if done < n_out:  # after a failure or an interrupt: the state frozen to the end
@@ -398,38 +343,11 @@ def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float
     states, stats = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
     if interrupted and status == OK:
         status = INTERRUPTED
-        fail = dict(time=float(state0.time) + done * every * dt + dt, residual=0.0,
-                    iterations=0, depth=0.0, node=0, tension=0.0)
+        failure = dict(time=float(state0.time) + done * every * dt + dt, residual=0.0,
+                       iterations=0, depth=0.0, node=0, tension=0.0)
+    elif status != OK:
+        failure = {k: float(v) if k in ("time", "residual", "tension", "depth") else int(v)
+                   for k, v in carry[4].items()}
     else:
-        fail = jax.tree_util.tree_map(np.asarray, carry[4])
-
-    def with_initial(a0, a):
-        return np.concatenate([np.asarray(a0)[None], np.asarray(a)], axis=0)
-
-    body = jax.vmap(system.terminal.body_position)(states.z, states.positions[:, 0])
-    body0 = system.terminal.body_position(state0.z, state0.positions[0])
-    times = with_initial(state0.time, states.time)
-    z_all = with_initial(state0.z, states.z)
-    if loop is None:
-        u_all = np.asarray(jax.vmap(inputs.at)(jnp.asarray(times)))
-    else:  # the deflections decided at each output time (applied over the next step)
-        u_all = with_initial(inputs.at(state0.time), np.asarray(stats[3])[:, -1])
-    extra = {k: np.asarray(v) for k, v in
-             system.terminal.describe(jnp.asarray(z_all), jnp.asarray(u_all)).items()}
-    failure = {k: float(v) if k in ("time", "residual", "tension", "depth") else int(v)
-               for k, v in fail.items()} if status != OK else {}
-    res = Results(
-        t=times, y=with_initial(state0.y, states.y),
-        positions=with_initial(state0.positions, states.positions),
-        z=z_all, body_position=with_initial(body0, body), inputs=u_all, extra=extra,
-        ship_position=with_initial(state0.ship_position, states.ship_position),
-        step_t=np.arange(1, n_out * every + 1) * dt,
-        newton_iterations=np.asarray(stats[0]).reshape(-1),
-        newton_residual=np.asarray(stats[1]).reshape(-1),
-        factorizations=np.asarray(stats[2]).reshape(-1),
-        status=status, failure=failure, compile_s=compile_s, run_s=t2 - t1)
-    if interrupted:
-        raise RunInterrupted(failure.get("time", float(times[-1])), res.until_failure())
-    if raise_on_failure:
-        res.raise_for_status()
-    return res
+        failure = {}
+    return states, stats, status, failure, compile_s, run_s

@@ -1,6 +1,6 @@
 """One enumeration of status codes: how a run ended and why an optimiser stopped.
 
-A run (:class:`~towjax.results.Results`, :class:`~towjax.trajectory.Trajectory`, a
+A run (:class:`~towjax.trajectory.Trajectory`, a
 Monte Carlo scenario) reports :data:`OK` (0) or one of its failure codes; an
 optimiser of :mod:`tuning` reports a stop reason (``History.reason``). The codes are
 unique across both, so a code means one thing wherever it appears (non-finite values

@@ -25,7 +25,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import metrics
-from towjax.trajectory import closed_loop_run
 from towjax.trim import trim, trim_traced
 from tuning import paths
 from tuning.controller_tuning import GAIN_PATHS
@@ -91,10 +90,7 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
     def run(u):
         params, system = split(u)
         deflections = trim_traced(system, depth0, 0.0, guess) if retrim else guess
-        loop = dataclasses.replace(sc.loop, params=params)
-        return closed_loop_run(system, loop, deflections, dt=sc.dt, t_end=sc.t_end,
-                               output_interval=sc.output_interval, scheme=sc.scheme,
-                               options=sc.options), system, deflections
+        return sc.trajectory(system, params, inputs=deflections), system, deflections
 
     def loss(u):
         traj, system, _ = run(u)

@@ -47,7 +47,7 @@ from jax.sharding import PartitionSpec as P
 
 from towjax import montecarlo as mc
 from towjax.errors import ConfigError
-from towjax.results import OK
+from towjax.status import OK
 from tuning import paths
 from tuning.controller_tuning import GAIN_PATHS, Targets, tracking_objective
 from tuning.optimizers import ProgressPrinter, adam_init, adam_update

@@ -13,16 +13,15 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from towjax import presets
+from towjax import metrics, presets
 from towjax.errors import ConfigError
-from towjax.paper import commanded_depth, loop_limit_deg, metrics_window_start, paper_metrics
-from towjax.results import Results
+from towjax.paper import loop_limit_deg, metrics_window_start
+from towjax.problem import Problem, solve
 from towjax.schemes import BoxScheme, Scheme
-from towjax.simulation import simulate
 from towjax.solver import NewtonOptions
-from towjax.steady import SteadyState, steady_state
+from towjax.steady import SteadyState
 from towjax.system import TowSystem
-from towjax.trajectory import Trajectory, closed_loop_run
+from towjax.trajectory import Trajectory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,26 +77,30 @@ class Scenario:
         params = dataclasses.replace(self.loop.params, mode=mode)
         return dataclasses.replace(self, loop=dataclasses.replace(self.loop, params=params))
 
-    def trajectory(self, system: TowSystem | None = None, params: Any = None,
-                   initial: SteadyState | None = None, checkpoint: bool = True) -> Trajectory:
-        """The closed-loop run with ``system``/controller ``params`` in place of the
-        scenario's (traceable; the steady state is solved inside unless ``initial``)."""
+    def problem(self, system: TowSystem | None = None, params: Any = None,
+                inputs: Any = None, initial: SteadyState | None = None) -> Problem:
+        """The scenario's :class:`~towjax.problem.Problem`, with ``system``, controller
+        ``params`` and trim ``inputs`` in place of the scenario's when given."""
         system = self.system if system is None else system
         loop = self.loop if params is None else dataclasses.replace(self.loop, params=params)
-        return closed_loop_run(system, loop, self.inputs, dt=self.dt, t_end=self.t_end,
-                               output_interval=self.output_interval, scheme=self.scheme,
-                               options=self.options, initial=initial, checkpoint=checkpoint)
+        inputs = self.inputs if inputs is None else inputs
+        return Problem(system, self.dt, self.t_end, self.output_interval, inputs, loop,
+                       initial, self.scheme, self.options, steady_passes=1)
+
+    def trajectory(self, system: TowSystem | None = None, params: Any = None,
+                   initial: SteadyState | None = None, checkpoint: bool = True,
+                   inputs: Any = None) -> Trajectory:
+        """The closed-loop run of :meth:`problem` (traceable; nothing raised: check
+        ``status``; the steady state is solved inside, one pass, unless ``initial``)."""
+        return solve(self.problem(system, params, inputs, initial), throw=False,
+                     checkpoint=checkpoint)
 
     def evaluate(self, system: TowSystem | None = None, params: Any = None,
-                 progress: bool = False) -> tuple[Results, np.ndarray, dict]:
-        """Full run at the Python edge (:func:`towjax.simulate`): results, commanded depth
-        and the metrics of ``towjax paper``'s summary (raises if a step fails)."""
-        system = self.system if system is None else system
-        loop = self.loop if params is None else dataclasses.replace(self.loop, params=params)
-        ss = steady_state(system, scheme=self.scheme, inputs=self.inputs)
-        res = simulate(system, ss, dt=self.dt, t_end=self.t_end,
-                       output_interval=self.output_interval, scheme=self.scheme,
-                       options=self.options, inputs=self.inputs, loop=loop, progress=progress)
-        cmd = commanded_depth(loop, res.t)
-        return res, cmd, paper_metrics(res, cmd, limit_deg=loop_limit_deg(loop),
-                                       from_s=self.t_from)
+                 progress: bool = False) -> tuple[Trajectory, np.ndarray, dict]:
+        """Full run at the Python edge (raises if a step fails): the trajectory, its
+        commanded depth and the report of ``towjax paper``'s summary
+        (:func:`towjax.metrics.report`)."""
+        problem = dataclasses.replace(self.problem(system, params), steady_passes=None)
+        traj = solve(problem, progress=progress)
+        return traj, traj.depth_command, metrics.report(
+            traj, t_from=self.t_from, limit=np.radians(loop_limit_deg(problem.loop)))

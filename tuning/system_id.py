@@ -23,9 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import presets
+from towjax.problem import Problem, solve
 from towjax.schedules import Schedule
 from towjax.system import TowSystem
-from towjax.trajectory import Trajectory, closed_loop_run
+from towjax.trajectory import Trajectory
 from tuning import paths
 from tuning.least_squares import gauss_newton
 from tuning.optimizers import print_progress
@@ -54,8 +55,8 @@ class Experiment:
                                                       jnp.full(5, float(d[1]))], axis=1)))
 
     def run(self, system: TowSystem) -> Trajectory:
-        return closed_loop_run(system, None, self.inputs(), dt=self.dt, t_end=self.t_end,
-                               output_interval=self.output_interval)
+        return solve(Problem(system, self.dt, self.t_end, self.output_interval, self.inputs(),
+                             steady_passes=1), throw=False)
 
 
 def outputs(traj: Trajectory) -> jax.Array:

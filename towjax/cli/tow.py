@@ -8,8 +8,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import towjax
 from towjax import paper
 from towjax.cli.common import (
@@ -32,7 +30,8 @@ from towjax.plotting import (
     save_figure,
 )
 from towjax.postprocess import steady_shape, steady_summary
-from towjax.results import OK, STATUS_TEXT
+from towjax.status import OK
+from towjax.trajectory import STATUS_TEXT
 
 
 def _steady_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
@@ -113,10 +112,7 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"({cfg.scheme.name} scheme); compiling ...")
     interrupt = None
     try:
-        res = towjax.simulate(cfg.system, steady, dt=cfg.dt, t_end=cfg.t_end,
-                              output_interval=cfg.output_interval, scheme=cfg.scheme,
-                              options=cfg.newton, inputs=cfg.inputs, raise_on_failure=False,
-                              progress=not args.no_progress, loop=cfg.loop)
+        res = towjax.solve(cfg.problem(steady), throw=False, progress=not args.no_progress)
     except RunInterrupted as exc:  # Ctrl-C: keep what was computed
         if exc.results is None:
             raise
@@ -132,7 +128,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     columns = res.timeseries()
     metrics: dict[str, Any] = {}
     if cfg.loop is not None:
-        cmd = paper.commanded_depth(cfg.loop, res.t)
+        cmd = res.depth_command
         names = list(columns)
         i = names.index("depth_m") + 1
         columns = {k: columns[k] for k in names[:i]} | {"depth_cmd_m": cmd} | {
@@ -143,7 +139,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                   f"{float(cfg.loop.start_time):g} s: no control metrics")
         elif res.status == OK:
             metrics = {"metrics_from_s": from_s,
-                       **paper.paper_metrics(res, cmd, limit_deg=paper.loop_limit_deg(cfg.loop),
+                       **paper.paper_metrics(res, limit_deg=paper.loop_limit_deg(cfg.loop),
                                              from_s=from_s)}
     write_csv(out / "timeseries.csv", columns)
     res.save(out / "results.npz")
@@ -224,12 +220,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
         out = output_dir(args.out)
         info(f"paper scenario from {args.config}: N = {cfg.system.cable.n_segments}, "
               f"t_end = {cfg.t_end:g} s, {cfg.settings()['controller']['type']} controller")
-        res, cmd = paper.run_config(cfg, progress=not args.no_progress)
-        pitch_cmd = np.degrees(paper.commands_at(cfg.loop, res.t)[:, 1])
-        summary = paper.write_outputs(res, cmd, out,
-                                      start_s=float(cfg.loop.start_time),
-                                      limit_deg=paper.loop_limit_deg(cfg.loop), from_s=from_s,
-                                      pitch_cmd_deg=pitch_cmd)
+        res = paper.run_config(cfg, progress=not args.no_progress)
+        summary = paper.write_outputs(res, out, start_s=float(cfg.loop.start_time),
+                                      limit_deg=paper.loop_limit_deg(cfg.loop), from_s=from_s)
     else:
         segments = 100 if args.segments is None else args.segments
         if not 2 <= segments <= MAX_SEGMENTS:
@@ -248,9 +241,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
         what = ("PID controller" if controller == "pid" else
                 f"{mode} fuzzy controller, {rule_table} rule table")
         info(f"paper scenario: N = {segments}, t_end = {t_end:g} s, {what}")
-        res, cmd = paper.run_paper(n_segments=segments, t_end=t_end, mode=mode, table=rule_table,
-                                   controller=controller, progress=not args.no_progress)
-        summary = paper.write_outputs(res, cmd, out)
+        res = paper.run_paper(n_segments=segments, t_end=t_end, mode=mode, table=rule_table,
+                              controller=controller, progress=not args.no_progress)
+        summary = paper.write_outputs(res, out)
     if args.netcdf:
         write_netcdf(res, out, args.config, {"command": "towjax paper", **summary})
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v), "") for k, v in summary.items()]

@@ -9,6 +9,7 @@ import numpy as np
 
 from towjax.controller import FuzzyParams
 from towjax.errors import ConfigError
+from towjax.problem import Problem
 from towjax.schedules import Schedule
 from towjax.schemes import BoxScheme, GeneralizedAlpha, Scheme
 from towjax.solver import NewtonOptions
@@ -50,9 +51,9 @@ class RunConfig:
         inputs: the terminal's inputs (a vehicle's fin deflections, rad, in the
             order of ``Vehicle.control_names``): a (n,) array (constant) or a
             :class:`~towjax.schedules.Schedule`; None for a terminal without inputs.
-            Pass it to :func:`towjax.steady_state` and :func:`towjax.simulate`.
+            (:meth:`problem`).
         loop: the :class:`~towjax.closed_loop.ControlLoop` of ``[controller]`` and
-            ``[command]`` (None: open loop). Pass it to :func:`towjax.simulate`.
+            ``[command]`` (None: open loop).
 
     The time settings are checked on construction (also by ``dataclasses.replace``),
     with the TOML names (``simulation.dt``, ...).
@@ -72,6 +73,13 @@ class RunConfig:
     def __post_init__(self):
         time_grid(self.dt, self.t_end, self.output_interval, prefix="simulation.",
                   n_nodes=self.system.cable.n_segments + 1)
+
+    def problem(self, initial: Any = None) -> Problem:
+        """This configuration's run as a :class:`~towjax.problem.Problem` (from
+        ``initial``, a steady state, or the steady state at the inputs): what
+        :func:`towjax.solve` takes."""
+        return Problem(self.system, self.dt, self.t_end, self.output_interval, self.inputs,
+                       self.loop, initial, self.scheme, self.newton)
 
     @property
     def n_outputs(self) -> int:

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from towjax.results import STATUS_TEXT
+from towjax.trajectory import STATUS_TEXT
 
 
 @dataclasses.dataclass(frozen=True)

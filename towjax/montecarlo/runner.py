@@ -29,11 +29,11 @@ from towjax.montecarlo.distributions import (
     scenario,
 )
 from towjax.montecarlo.results import MonteCarloResult
+from towjax.problem import Problem, solve
 from towjax.progress import ProgressBar
-from towjax.results import OK
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions
-from towjax.trajectory import closed_loop_run
+from towjax.status import OK
 
 #: Name of the ``vmap`` axis of a chunk (the Newton solves' ``batch_axis``).
 BATCH_AXIS = "batch"
@@ -88,10 +88,9 @@ def _measures(traj, spec: RunSpec) -> tuple[dict, dict]:
 def _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec: RunSpec,
              checkpoint: bool = False):
     sys_i, loop_i = scenario(system, loop, distribution, theta, key, spec.t_end)
-    traj = closed_loop_run(sys_i, loop_i, inputs, dt=spec.dt, t_end=spec.t_end,
-                           output_interval=spec.output_interval, scheme=scheme,
-                           options=options, checkpoint=checkpoint,
-                           steady_passes=spec.steady_passes)
+    traj = solve(Problem(sys_i, spec.dt, spec.t_end, spec.output_interval, inputs, loop_i,
+                         scheme=scheme, options=options, steady_passes=spec.steady_passes),
+                 throw=False, checkpoint=checkpoint)
     return _measures(traj, spec)
 
 
