@@ -1,4 +1,4 @@
-"""Benchmark of gradients through whole runs (issue #5).
+"""Benchmark of gradients through whole runs.
 
 For the full paper run (N = 50, 15,000 steps, smooth controller): forward time,
 gradient time (reverse mode, checkpointed scan, implicit differentiation of every

@@ -27,7 +27,7 @@ from towjax import postprocess  # noqa: E402
 
 def sphere_system(n_segments: int = 100, ship: tj.ShipMotion | None = None,
                   current=None, grid_ratio: float = 1.0) -> tj.TowSystem:
-    """The sphere tow of examples/sphere_tow.toml (issue #2, item 9)."""
+    """The sphere tow of examples/sphere_tow.toml (the reference tow of the validation)."""
     return tj.TowSystem(
         cable=tj.Cable(length=600.0, diameter=0.015, mass_per_length=2.5, EA=1.0e7, Cdn=1.5,
                        Cdt=0.01, Ca_normal=1.0, Ca_tangential=0.0, n_segments=n_segments,

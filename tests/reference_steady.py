@@ -1,6 +1,7 @@
 """Independent steady-tow reference: a cable towing a point body (numpy/scipy only).
 
-This module does not import towjax. It follows MODEL.md sections 1, 2, 4 and 7:
+This module does not import towjax. It follows the model specification
+(docs/model.md: frames, cable residual, boundary conditions, steady state):
 
 * Inertial frame X forward, Y starboard, Z down; cable arc length ``s`` is the
   unstretched length, ``s = 0`` at the body, ``s = L`` at the ship.
@@ -15,7 +16,7 @@ This module does not import towjax. It follows MODEL.md sections 1, 2, 4 and 7:
       T vp_s           = -(w0 n_Z + f_n)
       T cos(vp) vt_s   =  (w0 b_Z + f_b)
 
-  which is MODEL.md F4..F6 with ``a = 0`` (the signs agree).
+  which is the momentum rows F4..F6 with ``a = 0`` (the signs agree).
 * Point body (translation only, cable attached at its centre):
   ``0 = T0 t0 + (0, 0, (m_b - rho V_b) g) + 1/2 rho Cd A |Vr| Vr`` with
   ``Vr = current - ship_velocity``.

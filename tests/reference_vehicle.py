@@ -1,7 +1,7 @@
 """Independent vehicle-equilibrium reference (numpy/scipy only; does not import towjax).
 
 Static equilibrium of the towed vehicle in steady straight towing in the vertical
-X-Z plane (MODEL.md sections 1, 5 and 7.1):
+X-Z plane (docs/model.md: frames, the towed vehicle, steady state):
 
 * Inertial X forward, Z down; body x forward, y starboard, z down, origin at the
   hull centre; pitch ``theta`` positive nose-up, no roll or yaw.
@@ -144,7 +144,7 @@ def vehicle_equilibrium_reference(
 
 
 def paper_params(volume: float, cg_x: float) -> dict:
-    """Table 1 vehicle in the standard body frame (x forward, z down; MODEL.md s. 1)."""
+    """Table 1 vehicle in the standard body frame (x forward, z down; docs/model.md: frames)."""
     fin = dict(lift_effectiveness=0.9, cd0=0.01, oswald=0.9, stall_angle=0.3)
     return dict(
         rho=1025.0,

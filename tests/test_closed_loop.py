@@ -1,4 +1,4 @@
-"""The closed loop inside the scan (issue #4): a shortened scenario on a coarse grid."""
+"""The closed loop inside the scan: a shortened scenario on a coarse grid."""
 
 import jax.numpy as jnp
 import numpy as np

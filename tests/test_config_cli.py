@@ -507,3 +507,59 @@ def test_no_module_imports_another_modules_private_names():
                               and not a.name.endswith("__")  # __version__
                               and f"{node.module}.{a.name}" not in modules]
     assert not found, found
+
+
+#: The layers of docs/architecture.md, bottom up: a module imports from its own layer and
+#: the ones below only (names are module paths or package prefixes).
+LAYERS = (
+    ("base", ("towjax.errors", "towjax.status", "towjax.checks", "towjax.paths",
+              "towjax.progress", "towjax._xla", "towjax._cache", "towjax._version")),
+    ("numerics", ("towjax.linalg", "towjax.solver")),
+    ("physics", ("towjax.frames", "towjax.water", "towjax.schedules", "towjax.cable",
+                 "towjax.terminals", "towjax.hydrodynamics", "towjax.vehicle",
+                 "towjax.controller", "towjax.closed_loop", "towjax.ship", "towjax.currents",
+                 "towjax.schemes", "towjax.system", "towjax.presets", "towjax.bem")),
+    ("outputs and checks", ("towjax.trajectory", "towjax.files", "towjax.validation")),
+    ("pipeline", ("towjax.steady", "towjax.trim", "towjax.simulation", "towjax.problem",
+                  "towjax.metrics", "towjax.montecarlo")),
+    ("edges and studies", ("towjax.paper", "towjax.config", "towjax.config_reference",
+                           "towjax.netcdf", "towjax.plotting", "towjax.postprocess",
+                           "towjax.calibration", "tuning")),
+    ("command line", ("towjax.cli",)),
+)
+
+
+def test_imports_go_down_the_layers_only():
+    """No module imports from a layer above its own (docs/architecture.md's diagram; the
+    solver and the block LU are generic numerics below the physics)."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1]
+
+    def layer(name: str) -> int:
+        if name in ("towjax", "tuning"):  # the public API as a whole: for edges only
+            return 5
+        for k, (_, members) in enumerate(LAYERS):
+            if any(name == m or name.startswith(m + ".") for m in members):
+                return k
+        raise AssertionError(f"{name} is in no layer of docs/architecture.md")
+
+    upward = []
+    for package in ("towjax", "tuning"):
+        for path in (root / package).rglob("*.py"):
+            name = ".".join(path.relative_to(root).with_suffix("").parts).removesuffix(
+                ".__init__")
+            if name in ("towjax", "tuning"):  # the packages' re-exports
+                continue
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                targets = []
+                if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                    targets = [node.module] if node.module not in ("towjax", "tuning") else [
+                        f"{node.module}.{a.name}" for a in node.names]
+                elif isinstance(node, ast.Import):
+                    targets = [a.name for a in node.names]
+                for t in targets:
+                    if t.split(".")[0] in ("towjax", "tuning") and layer(t) > layer(name):
+                        upward.append(f"{name} ({LAYERS[layer(name)][0]}) imports {t} "
+                                      f"({LAYERS[layer(t)][0]})")
+    assert not upward, upward

@@ -1,4 +1,4 @@
-"""Gradients through whole closed-loop runs (issue #5, item 2).
+"""Gradients through whole closed-loop runs.
 
 One objective of a short closed-loop run of the paper vehicle (N = 8, 100 steps,
 controller on from t = 0, steady state solved inside the objective) is

@@ -1,4 +1,4 @@
-"""Monte Carlo over scenarios (issue #6, items 3, 4 and 6).
+"""Monte Carlo over scenarios.
 
 One tiny configuration (the paper vehicle on N = 8 segments, 20 s with the
 paper-exact controller on from t = 0, random currents) is run once as a batch of

@@ -1,4 +1,4 @@
-"""Robust tuning over random currents (issue #6, item 5) on a tiny problem.
+"""Robust tuning over random currents on a tiny problem.
 
 The paper vehicle on N = 8 segments, 20 s with the smooth controller on from t = 0,
 batches of three scenarios. Two compiled programs (the batch objective with its

@@ -1,4 +1,5 @@
-"""Steady towing vs an independent scipy integration; grid convergence (MODEL.md sections 7, 10)."""
+"""Steady towing vs an independent scipy integration; grid convergence (docs/model.md:
+steady state)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The design-study machinery of issue #5: leaf paths, TOML output, the differentiable
+"""The design-study machinery: leaf paths, TOML output, the differentiable
 trim, system identification and the ``towjax tune`` command (tiny settings)."""
 
 import json
@@ -61,14 +61,14 @@ def test_dump_toml_round_trip(tmp_path):
 
 @pytest.mark.slow
 def test_trim_traced_matches_trim_and_finite_differences():
-    """The implicit trim: same deflections as the Python trim; its derivative with
-    respect to the main-wing chord agrees with central differences of the trim."""
-    from towjax.trim import trim, trim_traced
+    """trim inside jit: the same deflections as at the Python edge; its derivative with
+    respect to the main-wing chord (implicit) agrees with central differences."""
+    from towjax.trim import trim
 
     system = presets.paper(10)
 
     def f(c):
-        return trim_traced(paths.assign(system, {"terminal.fins[0].chord": c}), 253.6)
+        return trim(paths.assign(system, {"terminal.fins[0].chord": c}), 253.6)[0]
 
     f_jit = jax.jit(f)
     d_ref, _ = trim(system, 253.6)

@@ -1,4 +1,4 @@
-"""tuning: Adam, L-BFGS, Levenberg-Marquardt / Gauss-Newton and bounds (issue #5).
+"""tuning: Adam, L-BFGS, Levenberg-Marquardt / Gauss-Newton and bounds.
 
 Small problems only; each objective is a module-level function so that its compiled loop
 is shared between tests (the optimisers cache on the identity of the function).

@@ -1,4 +1,4 @@
-"""The 6-DOF towed vehicle (MODEL.md sections 5, 7, 9, 10)."""
+"""The 6-DOF towed vehicle (docs/model.md: the towed vehicle)."""
 
 import dataclasses
 
@@ -221,7 +221,7 @@ def test_yaw_perturbation_decays_while_towed(paper50):
 @pytest.mark.parametrize("deflections_deg", [(7.0, 0.4), (5.0, 0.0), (8.0, 1.0)])
 def test_equilibrium_matches_independent_scipy_solve(vehicle, deflections_deg):
     """Attitude and cable-end force of steady towing vs tests/reference_vehicle.py (numpy +
-    scipy.optimize, written independently from MODEL.md section 5)."""
+    scipy.optimize, written independently from the equations of docs/model.md)."""
     params = paper_params(float(vehicle.displaced_volume()),
                           float(vehicle.centre_of_gravity()[0]))
     params["hull_axial_cd"] = vehicle.hull_axial_cd

@@ -1,5 +1,5 @@
 """Taut, drag-free, weightless cable between an anchor and the ship's tow point:
-wave speeds and the numerical damping of the time schemes (MODEL.md sections 3, 10)."""
+wave speeds and the numerical damping of the time schemes (docs/model.md: discretisation)."""
 
 import jax.numpy as jnp
 import numpy as np

@@ -43,7 +43,7 @@ def calibrate_paper_preset(n_segments: int = 100, volume_guess: float = 0.2) -> 
     d = presets.paper_deflections()
     guess = (volume_guess, level_cg_x(volume_guess, n_segments))
 
-    def make(p):
+    def make(p, _):
         return presets.paper(n_segments, volume=p[0], cg_x=p[1]), d
 
     p, out = solve_steady_targets(make, jnp.asarray(guess), jnp.array([presets.PAPER_DEPTH, 0.0]),

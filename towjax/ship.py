@@ -1,10 +1,11 @@
 """Ship motion: the tow point's velocity S(t) as a function of time (docs/model.md:
 boundary conditions and terminals).
 
-A ship model is any PyTree with ``velocity(t) -> (3,)`` (inertial X, Y, Z-down
-components, m/s) and an attribute ``start_position`` (3,) (m, tow point at t = 0);
-the simulator integrates the tow-point position from the velocity (trapezoid rule),
-so only the velocity is needed.
+A ship model is an :class:`AbstractShip`: a PyTree with ``velocity(t) -> (3,)``
+(inertial X, Y, Z-down components, m/s), an attribute ``start_position`` (3,) (m, tow
+point at t = 0) and ``check(prefix)`` (its own ConfigErrors, with the names of the
+``[ship]`` TOML keys); the simulator integrates the tow-point position from the
+velocity (trapezoid rule), so only the velocity is needed.
 
 - :class:`ShipMotion`: speed and heading schedules over knots, interpolated
   linearly or with a cosine blend (C1-smooth, for convergence studies); both are
@@ -23,6 +24,7 @@ Headings are in rad from +X toward +Y (clockwise seen from above with Z down: a
 positive turn is to starboard). docs/currents-and-manoeuvres.md has the equations.
 """
 
+import abc
 import dataclasses
 import math
 from typing import Any
@@ -32,9 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
+from towjax.checks import as_plain, atleast_1d, check_array, check_finite_leaves, check_number
+from towjax.errors import ConfigError
 from towjax.schedules import interpolate
 
 __all__ = [
+    "AbstractShip",
     "Heave",
     "HeavingShip",
     "ShipMotion",
@@ -45,9 +50,23 @@ __all__ = [
 ]
 
 
+class AbstractShip(abc.ABC):
+    """A ship model: a frozen dataclass registered as a PyTree, with the tow point's
+    velocity S(t) and its own checks. Subclasses have a ``start_position`` (3,) (m)."""
+
+    @abc.abstractmethod
+    def velocity(self, t: Array) -> Array:
+        """(3,) tow-point velocity at time ``t`` (s): inertial X, Y, Z down, m/s."""
+
+    def check(self, prefix: str = "ship") -> None:
+        """ConfigError naming the first invalid value (``prefix.field``); values that are
+        JAX tracers are skipped. The default: every numeric leaf finite."""
+        check_finite_leaves(self, prefix)
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class ShipMotion:
+class ShipMotion(AbstractShip):
     """The ship's tow point: speed and heading schedules in the horizontal plane.
 
     Attributes:
@@ -172,6 +191,22 @@ class ShipMotion:
         u, psi = self.speed(t), self.heading(t)
         return jnp.stack([u * jnp.cos(psi), u * jnp.sin(psi), 0.0 * u])
 
+    def check(self, prefix: str = "ship") -> None:
+        """Knot times strictly increasing, as many values as knots, every number finite;
+        start_position (3,) finite; shape "linear" or "cosine"."""
+        for times, values in (("speed_times", "speeds"), ("heading_times", "headings")):
+            t = check_array(f"{prefix}.{times}", getattr(self, times), shape=(None,),
+                            increasing=True)
+            v = check_array(f"{prefix}.{values}", getattr(self, values), shape=(None,))
+            if t is not None and v is not None and t.shape != v.shape:
+                raise ConfigError(f"{prefix}.{values}", as_plain(v),
+                                  f"must have as many entries as {prefix}.{times} "
+                                  f"({t.shape[0]}), got {v.shape[0]}")
+        check_array(f"{prefix}.start_position", self.start_position, shape=(3,))
+        if self.shape not in ("linear", "cosine"):
+            raise ConfigError(f"{prefix}.interpolation", self.shape,
+                              'must be "linear" or "cosine"')
+
     def with_heave(self, heave: "Heave") -> "HeavingShip":
         """This motion with the tow point heaving (see :class:`HeavingShip`)."""
         return HeavingShip(self, heave)
@@ -193,7 +228,7 @@ def _wrap(angle: Array) -> Array:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class WaypointPath:
+class WaypointPath(AbstractShip):
     """A track through waypoints at constant speed (build it with :meth:`build`).
 
     The heading history psi_k on the grid t_k = k dt is precomputed; S(t) =
@@ -308,6 +343,25 @@ class WaypointPath:
         psi = self.heading(t)
         u = jnp.asarray(self.speed, dtype=float)
         return jnp.stack([u * jnp.cos(psi), u * jnp.sin(psi), 0.0 * psi])
+
+    def check(self, prefix: str = "ship") -> None:
+        """Waypoints (K, 2) finite with K >= 2, no two consecutive ones equal; speed > 0
+        (m/s); dt > 0 (s); headings, track and start_position finite."""
+        wp = check_array(f"{prefix}.waypoints", self.waypoints, shape=(None, 2))
+        if wp is not None:
+            if wp.shape[0] < 2:
+                raise ConfigError(f"{prefix}.waypoints", as_plain(wp),
+                                  "needs at least two waypoints [x, y] (m)")
+            same = np.flatnonzero(np.all(np.diff(wp, axis=0) == 0.0, axis=1))
+            if same.size:
+                i = int(same[0])
+                raise ConfigError(f"{prefix}.waypoints", as_plain(wp),
+                                  f"waypoints [{i}] and [{i + 1}] are the same point")
+        check_number(f"{prefix}.speed", self.speed, minimum=0.0, strict=True)
+        check_number(f"{prefix}.dt", self.dt, minimum=0.0, strict=True)
+        check_array(f"{prefix}.headings", self.headings, shape=(None,))
+        check_array(f"{prefix}.track", self.track, shape=(None, 2))
+        check_array(f"{prefix}.start_position", self.start_position, shape=(3,))
 
     def with_heave(self, heave: "Heave") -> "HeavingShip":
         """This path with the tow point heaving (see :class:`HeavingShip`)."""
@@ -427,6 +481,26 @@ class Heave:
         arg = w * tau + jnp.asarray(self.phases, dtype=float)
         return jnp.sum(a * jnp.sin(arg)), jnp.sum(a * w * jnp.cos(arg))
 
+    def check(self, prefix: str = "ship") -> None:
+        """Amplitudes (n,) finite (m), periods (n,) > 0 (s), phases (n,) finite (rad),
+        start finite (s), ramp >= 0 (s); named ``ship.heave_amplitude``,
+        ``ship.heave_period_s``, ``ship.heave_phase_deg``, ``ship.heave_start_s``,
+        ``ship.heave_ramp_s``."""
+        a = check_array(f"{prefix}.heave_amplitude", atleast_1d(self.amplitudes),
+                        shape=(None,))
+        p = check_array(f"{prefix}.heave_period_s", atleast_1d(self.periods), shape=(None,))
+        f = check_array(f"{prefix}.heave_phase_deg", atleast_1d(self.phases), shape=(None,))
+        if p is not None and np.any(p <= 0.0):
+            raise ConfigError(f"{prefix}.heave_period_s", as_plain(p),
+                              "every period must be > 0 (s)")
+        for name, arr in (("heave_period_s", p), ("heave_phase_deg", f)):
+            if a is not None and arr is not None and arr.shape != a.shape:
+                raise ConfigError(f"{prefix}.{name}", as_plain(arr),
+                                  f"must have as many entries as {prefix}.heave_amplitude "
+                                  f"({a.shape[0]}), got {arr.shape[0]}")
+        check_number(f"{prefix}.heave_start_s", self.start)
+        check_number(f"{prefix}.heave_ramp_s", self.ramp, minimum=0.0)
+
     def displacement(self, t: Array) -> Array:
         """zeta(t), m (+ down)."""
         tau = t - self.start
@@ -444,7 +518,7 @@ class Heave:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class HeavingShip:
+class HeavingShip(AbstractShip):
     """Any ship model with its tow point heaving: S(t) = S_ship(t) + (0, 0, w(t)).
 
     Attributes:
@@ -454,6 +528,14 @@ class HeavingShip:
 
     ship: Any = dataclasses.field(default_factory=ShipMotion)
     heave: Heave = dataclasses.field(default_factory=Heave)
+
+    def check(self, prefix: str = "ship") -> None:
+        """Its ship's checks and its heave's (named ``ship.heave_*``)."""
+        if not isinstance(self.ship, AbstractShip):
+            raise ConfigError(f"{prefix}.type", type(self.ship).__name__,
+                              "a heaving ship's ship must be a ship model (an AbstractShip)")
+        self.ship.check(prefix)
+        self.heave.check(prefix)
 
     @property
     def start_position(self) -> Array:

@@ -405,3 +405,112 @@ def implicit_solve(residual: Callable, jacobian: Callable, params, y_guess: Arra
         have_factor = False
     return _implicit(residual, jacobian, Layout(*layout), options, params, y_guess, z_guess,
                      factor, jnp.asarray(have_factor))
+
+
+# ------------------------------------------------------- small dense systems, implicitly
+
+
+class RootResult(NamedTuple):
+    """The result of :func:`dense_root`."""
+
+    x: Array  # (n,) the solution (the last iterate)
+    residual: Array  # max |F(x)|
+    iterations: Array  # int, Newton updates taken
+    converged: Array  # bool, max |F(x)| <= tol
+
+
+def _dense_update(jac: Array, r: Array, x: Array, max_step: float | None) -> Array:
+    """One damped Newton update of :func:`dense_root`: at most ``max_step`` in max |dx|
+    (smooth where dx -> 0, so the iteration stays differentiable where it is traced)."""
+    dx = jnp.linalg.solve(jac, -r)
+    if max_step is not None:
+        dx = dx * (max_step / jnp.maximum(jnp.max(jnp.abs(dx)), max_step))
+    return x + dx
+
+
+def _dense_newton(residual, jacobian, tol, max_iterations, max_step, params, x0):
+    """Damped Newton on F(x, params) = 0 with a dense Jacobian (not differentiated)."""
+    def f(x):
+        return residual(x, params)
+
+    def jac(x):
+        return jax.jacfwd(f)(x) if jacobian is None else jacobian(x, params)
+
+    def cond(c):
+        return (c[2] < max_iterations) & (jnp.max(jnp.abs(c[1])) > tol)
+
+    def body(c):
+        x = _dense_update(jac(c[0]), c[1], c[0], max_step)
+        return x, f(x), c[2] + 1
+
+    x0 = jnp.asarray(x0, dtype=float)
+    x, r, k = lax.while_loop(cond, body, (x0, f(x0), jnp.int32(0)))
+    res = jnp.max(jnp.abs(r))
+    return RootResult(x=x, residual=res, iterations=k, converged=res <= tol)
+
+
+def _dense_host(residual, jacobian, tol, max_iterations, max_step, params, x0) -> RootResult:
+    """:func:`_dense_newton`'s iteration driven from Python (concrete values): the
+    residual and the Jacobian are the caller's own compiled programs, nothing else is
+    compiled, and the residual may raise (its errors are the Python edge's)."""
+    x = jnp.asarray(x0, dtype=float)
+    r, k = residual(x, params), 0
+    while k < max_iterations and float(jnp.max(jnp.abs(r))) > tol:  # NaN stops too
+        x = _dense_update(jacobian(x, params), r, x, max_step)
+        r, k = residual(x, params), k + 1
+    res = jnp.max(jnp.abs(r))
+    return RootResult(x=x, residual=res, iterations=jnp.int32(k), converged=res <= tol)
+
+
+_dense = jax.custom_jvp(_dense_newton, nondiff_argnums=(0, 1, 2, 3, 4))
+
+
+@_dense.defjvp
+def _dense_jvp(residual, jacobian, tol, max_iterations, max_step, primals, tangents):
+    params, x0 = primals
+    out = _dense(residual, jacobian, tol, max_iterations, max_step, params, x0)
+    # The implicit function theorem at the solution, as for implicit_solve: J dx =
+    # -(dF/dparams) dparams with the exact Jacobian (the iteration's may be approximate);
+    # the guess only steers the iteration: no tangent.
+    _, dF = jax.jvp(lambda p: residual(out.x, p), (params,), (tangents[0],))
+    J = jax.jacfwd(lambda x: residual(x, params))(out.x)
+    dx = lax.custom_linear_solve(lambda v: J @ v, -dF,
+                                 solve=lambda _, b: jnp.linalg.solve(J, b),
+                                 transpose_solve=lambda _, b: jnp.linalg.solve(J.T, b))
+    t_out = jax.tree_util.tree_map(_zero_tangent, out)
+    return out, t_out._replace(x=dx)
+
+
+def dense_root(residual: Callable, x0: Array, params, *, tol: float, max_iterations: int,
+               max_step: float | None = None, jacobian: Callable | None = None,
+               host: bool = False) -> RootResult:
+    """Newton for a small system ``residual(x, params) = 0`` (n unknowns, a dense n x n
+    Jacobian), differentiable in ``params`` by the same mechanism as
+    :func:`implicit_solve`: a ``jax.custom_jvp`` whose tangent solves J dx = -dF/dp at the
+    solution (through ``lax.custom_linear_solve``, so reverse mode works too). The
+    iterations are not differentiated. What the steady state's terminal equilibrium, the
+    trim and the calibration solve (:mod:`towjax.vehicle`, :mod:`towjax.trim`).
+
+    Args:
+        residual: (x, params) -> (n,) residual; traceable.
+        x0: (n,) initial guess (steers the iteration; no derivatives).
+        params: a PyTree of everything the residual depends on.
+        tol: stop when max |F| <= tol (0: always ``max_iterations`` updates).
+        max_iterations: at most this many updates (static).
+        max_step: damping: at most this max |dx| per update (None: full steps).
+        jacobian: (x, params) -> (n, n) Jacobian for the iteration (an approximation is
+            enough: the solution and its derivatives use the residual's own); default
+            ``jax.jacfwd`` of the residual.
+        host: iterate from Python on concrete values (the same update and stopping
+            rule; no derivatives): for a residual that is itself a sequence of compiled
+            programs with checks between them (the steady state of the Python edge), so
+            that no program holding the whole iteration is compiled. ``jacobian`` is
+            then required (a compiled function).
+    """
+    if host:
+        if jacobian is None:
+            raise ValueError("dense_root(host=True) needs the Jacobian as a compiled function")
+        return _dense_host(residual, jacobian, float(tol), int(max_iterations),
+                           None if max_step is None else float(max_step), params, x0)
+    return _dense(residual, jacobian, float(tol), int(max_iterations),
+                  None if max_step is None else float(max_step), params, x0)

@@ -31,7 +31,7 @@ from towjax.currents import AbstractCurrent, UniformCurrent
 from towjax.frames import angle_trig, cable_frame
 from towjax.linalg import BlockTridiagonal
 from towjax.schemes import Scheme
-from towjax.ship import ShipMotion
+from towjax.ship import AbstractShip, ShipMotion
 from towjax.terminals import AbstractTerminal, PointBody
 from towjax.water import Water
 
@@ -49,14 +49,14 @@ class TowSystem:
         terminal: what hangs at node 0, an :class:`~towjax.terminals.AbstractTerminal`
             (:class:`~towjax.terminals.PointBody`, :class:`~towjax.vehicle.Vehicle`,
             :class:`~towjax.terminals.Anchor`).
-        ship: the tow point's motion.
+        ship: the tow point's motion, an :class:`~towjax.ship.AbstractShip`.
         water: density and gravity.
         current: an :class:`~towjax.currents.AbstractCurrent`.
     """
 
     cable: Cable = dataclasses.field(default_factory=Cable)
     terminal: AbstractTerminal = dataclasses.field(default_factory=PointBody)
-    ship: ShipMotion = dataclasses.field(default_factory=ShipMotion)
+    ship: AbstractShip = dataclasses.field(default_factory=ShipMotion)
     water: Water = dataclasses.field(default_factory=Water)
     current: AbstractCurrent = dataclasses.field(default_factory=UniformCurrent)
 

@@ -1,22 +1,33 @@
-"""Trim: steady-state targets solved for parameters with JAX derivatives.
+"""Trim and calibration: steady-state targets solved for parameters (docs/model.md:
+steady state).
 
-:func:`solve_steady_targets` is the one Newton loop used both for the inverse
-trim problem (:func:`trim`: the main-wing and tail deflections that hold a
-depth with zero pitch) and for calibration of unknown vehicle quantities
-(:mod:`towjax.calibration`). The residual is evaluated on the polished discrete
-steady state (:func:`towjax.steady_state`); its Jacobian comes from
-``jax.jacfwd`` through the vehicle equilibrium and the RK4 shooting of the cable,
-which agree with the discrete solution to O(ds^2) -- ample for Newton.
+:func:`solve_steady_targets` is the one solve for the inverse trim problem
+(:func:`trim`: the main-wing and tail deflections that hold a depth and a pitch) and
+for calibration of unknown vehicle quantities (:mod:`towjax.calibration`): Newton
+(:func:`towjax.solver.dense_root`, the implicit-differentiation mechanism of the time
+step) on the outputs of the polished discrete steady state
+(:func:`towjax.steady_state`). The iteration's Jacobian comes from ``jax.jacfwd``
+through the vehicle equilibrium and the RK4 shooting of the cable, which agree with
+the discrete solution to O(ds^2) -- ample for Newton; the solution's derivatives with
+respect to the system's parameters use the exact one (implicit function theorem).
+
+One function for both uses, as :func:`towjax.steady_state`: on concrete values the
+inputs are checked, the outputs are verified on the steady state of the Python edge
+and a failure raises :class:`~towjax.errors.ConvergenceError`; inside ``jit``,
+``grad`` or ``vmap`` nothing is checked or raised (compare the returned outputs with
+the targets).
 """
 
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
 
+from towjax.checks import is_traced
 from towjax.errors import ConfigError, ConvergenceError
+from towjax.solver import dense_root
 from towjax.steady import shoot, steady_state
 from towjax.system import TowSystem
 
@@ -34,98 +45,124 @@ def shooting_outputs(system: TowSystem, inputs: Array) -> Array:
     return jnp.stack([body[2], z[7], z[6]])
 
 
-def steady_outputs(system: TowSystem, inputs: Array) -> Array:
-    """(depth m, pitch rad, roll rad) of the polished discrete steady state."""
-    ss = steady_state(system, inputs=inputs)
-    st = ss.state
+def steady_outputs(system: TowSystem, inputs: Array, passes: int | None = None) -> Array:
+    """(depth m, pitch rad, roll rad) of the polished discrete steady state (``passes``:
+    as for :func:`towjax.steady_state`; concrete calls raise its errors)."""
+    st = steady_state(system, inputs=inputs, passes=passes).state
     body = system.terminal.body_position(st.z, st.positions[0])
     return jnp.stack([body[2], st.z[7], st.z[6]])
 
 
-def solve_steady_targets(make: Callable[[Array], tuple[TowSystem, Array]], p0: Array,
-                         targets: Array, select: tuple[int, ...] = (0, 1),
+#: Inside a trace the solve iterates to this fraction of the tolerances, so that the
+#: solution is a smooth function of the parameters (finite differences and line searches
+#: see no jumps from the iteration count); the polish's round-off is ~1e-9 m, 1e-11 rad.
+TRACED_TOL_FRACTION = 1e-3
+
+
+def _root(make: Callable, select: tuple[int, ...], passes: int, max_iterations: int,
+          p0: Array, params: Any, targets: Array, tol: Array, stop: float = 1.0):
+    """The Newton solve of :func:`solve_steady_targets` (traceable): (root, outputs);
+    it stops at max |outputs - targets| / tol <= ``stop``."""
+    sel = jnp.asarray(select)
+
+    def residual(p, prm):  # scaled by the tolerances: converged at max |F| <= 1
+        q, tg = prm
+        return (steady_outputs(*make(p, q), passes)[sel] - tg) / tol
+
+    def jacobian(p, prm):
+        q, _ = prm
+        return jax.jacfwd(lambda x: shooting_outputs(*make(x, q))[sel])(p) / tol[:, None]
+
+    root = dense_root(residual, p0, (params, targets), tol=stop,
+                      max_iterations=max_iterations, jacobian=jacobian)
+    return root, steady_outputs(*make(root.x, params), passes)
+
+
+#: Compiled iteration Jacobians of concrete solves, by their Python settings.
+_JACOBIANS: dict = {}
+
+
+def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], p0: Array,
+                         targets: Array, select: tuple[int, ...] = (0, 1), params: Any = None,
                          tol: Array | None = None, max_iterations: int = 20,
-                         what: str = "trim") -> tuple[Array, Array]:
-    """Newton for parameters p with outputs[select](make(p)) = targets.
+                         passes: int | None = None, what: str = "trim") -> tuple[Array, Array]:
+    """Newton for parameters p with ``steady_outputs(*make(p, params))[select] = targets``.
 
     Args:
-        make: p -> (system, inputs); must be traceable by JAX.
+        make: (p, params) -> (system, inputs); traceable. ``params`` carries what the
+            solution is differentiated with respect to (e.g. the system).
         p0: initial parameters (as many as targets).
         targets: desired values of the selected outputs (depth m, pitch rad, roll rad).
+        select: which outputs (0 depth, 1 pitch, 2 roll).
+        params: a PyTree handed to ``make``.
         tol: per-target tolerance (default 1e-5 m for depth, 1e-8 rad for angles: far
             below what matters, above the polish's round-off).
+        max_iterations: Newton updates at most (static).
+        passes: the steady state's shooting/polish passes (as for
+            :func:`towjax.steady_state`: None = until converged on concrete values, 1
+            inside a trace).
 
-    Returns (p, outputs at p). Raises ConvergenceError if it does not converge.
+    Returns (p, outputs at p). On concrete values the iteration runs from Python over
+    the compiled steady state of the Python edge (:func:`towjax.solver.dense_root` with
+    ``host=True``: nothing but the shooting Jacobian is compiled) and raises
+    ConvergenceError if it does not converge; inside a trace it is one traceable solve
+    that iterates to :data:`TRACED_TOL_FRACTION` of ``tol`` (a smooth function of the
+    parameters) and raises nothing.
     """
-    sel = jnp.asarray(select)
+    select = tuple(int(k) for k in select)
     targets = jnp.asarray(targets, dtype=float)
-    if tol is None:
-        tol = jnp.asarray([1e-5 if k == 0 else 1e-8 for k in select])
-    tol = jnp.asarray(tol)
+    tol = jnp.asarray([1e-5 if k == 0 else 1e-8 for k in select] if tol is None else tol,
+                      dtype=float)
+    p0 = jnp.asarray(p0, dtype=float)
+    if is_traced((p0, params, targets, tol)):
+        root, out = _root(make, select, 1 if passes is None else passes, max_iterations, p0,
+                          params, targets, tol, TRACED_TOL_FRACTION)
+        return root.x, out
+    key = (make, select)
+    if key not in _JACOBIANS:
+        sel = jnp.asarray(select)
+        _JACOBIANS[key] = jax.jit(lambda p, prm: jax.jacfwd(
+            lambda x: shooting_outputs(*make(x, prm[0]))[sel])(p) / prm[2][:, None])
 
-    @jax.jit
-    def jacobian(p):
-        return jax.jacfwd(lambda q: shooting_outputs(*make(q))[sel])(p)
+    def residual(p, prm):
+        q, tg, e = prm
+        return (steady_outputs(*make(p, q), passes)[jnp.asarray(select)] - tg) / e
 
-    p = jnp.asarray(p0, dtype=float)
-    for _ in range(max_iterations):
-        out = steady_outputs(*make(p))
-        r = out[sel] - targets
-        if bool(jnp.all(jnp.abs(r) <= tol)):
-            return p, out
-        step = jnp.linalg.solve(jacobian(p), -r)
-        if not np.all(np.isfinite(np.asarray(step))):
-            break
-        p = p + step
-    raise ConvergenceError(0.0, float(jnp.max(jnp.abs(r))), max_iterations, what=what,
-                           hint="the targets may be out of the fins' reach: check the depth "
-                           "and pitch asked for, or start from another guess")
+    root = dense_root(residual, p0, (params, targets, tol), tol=1.0,
+                      max_iterations=max_iterations, jacobian=_JACOBIANS[key], host=True)
+    if not bool(root.converged):
+        raise ConvergenceError(0.0, float(root.residual) * float(jnp.max(tol)),
+                               int(root.iterations), what=what, hint=(
+                                   "the targets may be out of the fins' reach: check the "
+                                   "depth and pitch asked for, or start from another guess"))
+    return root.x, steady_outputs(*make(root.x, params), passes)
 
 
-def trim(system: TowSystem, depth: float, pitch: float = 0.0,
-         guess: Array | None = None) -> tuple[Array, Array]:
+def _with_deflections(deflections: Array, system: TowSystem) -> tuple[TowSystem, Array]:
+    return system, deflections
+
+
+def trim(system: TowSystem, depth: float | Array, pitch: float | Array = 0.0,
+         guess: Array | None = None, passes: int | None = None) -> tuple[Array, Array]:
     """Deflections (rad) of the movable fins (main wing, tail) that hold ``depth`` (m)
-    with ``pitch`` (rad) in steady towing. Returns (deflections, outputs)."""
+    with ``pitch`` (rad) in steady towing. Returns (deflections, outputs: depth m,
+    pitch rad, roll rad).
+
+    Differentiable (inside ``jit``/``grad``): derivatives of the trim with respect to
+    the system's parameters (a wing chord, say) come from the implicit function
+    theorem, not from the iterations; traced calls check and raise nothing.
+    """
     vehicle = system.terminal
     n = len(vehicle.control_names)
     if n != 2:
         raise ConfigError("body.fin", n, "trim needs exactly two movable fins (main wing, "
                           "tail); this vehicle has a different number")
-    if not 0.0 < float(depth) < float(system.cable.length):
+    if not is_traced((depth, system.cable.length)) and \
+            not 0.0 < float(depth) < float(system.cable.length):
         raise ConfigError("depth", float(depth), "must be between 0 and the cable's length "
                           f"({float(system.cable.length):g} m): a towed body hangs below the "
                           "ship, at most a cable's length deep")
     guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
-    return solve_steady_targets(lambda d: (system, d), guess, jnp.array([depth, pitch]))
-
-
-
-def trim_traced(system: TowSystem, depth: Array, pitch: Array = 0.0, guess: Array | None = None,
-                iterations: int = 8) -> Array:
-    """:func:`trim` as a traceable, differentiable function: the deflections (rad) that hold
-    ``depth`` (m) at ``pitch`` (rad) in the discrete steady state of ``system``.
-
-    Newton (``iterations`` fixed steps, Jacobian by forward mode through
-    :func:`towjax.steady.steady_state`) inside ``lax.custom_root``: derivatives
-    of the trim with respect to the system's parameters (a wing chord, say) come from
-    the implicit function theorem, not from the iterations. Check convergence at the
-    Python edge (e.g. with :func:`steady_outputs`) when it matters.
-    """
     targets = jnp.stack([jnp.asarray(depth, dtype=float), jnp.asarray(pitch, dtype=float)])
-    guess = jnp.deg2rad(jnp.array([5.0, 0.0])) if guess is None else jnp.asarray(guess)
-
-    def outputs(d):
-        st = steady_state(system, inputs=d, passes=1, raise_on_failure=False).state
-        body = system.terminal.body_position(st.z, st.positions[0])
-        return jnp.stack([body[2], st.z[7]]) - targets
-
-    def solve(f, d0):
-        def newton(_, d):
-            r, jac = f(d), jax.jacfwd(f)(d)
-            return d - jnp.linalg.solve(jac, r)
-        return jax.lax.fori_loop(0, iterations, newton, d0)
-
-    def tangent_solve(g, y):  # 2 x 2: materialise the linear map
-        return jnp.linalg.solve(jax.vmap(g)(jnp.eye(2)).T, y)
-
-    return jax.lax.custom_root(outputs, guess, solve, tangent_solve)
+    return solve_steady_targets(_with_deflections, guess, targets, params=system,
+                                passes=passes, what="trim")

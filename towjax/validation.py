@@ -40,7 +40,7 @@ from towjax.checks import (  # noqa: F401 (the checks are part of this module's 
 from towjax.currents import AbstractCurrent
 from towjax.errors import ConfigError
 from towjax.schedules import Schedule
-from towjax.ship import Heave, HeavingShip, ShipMotion, WaypointPath
+from towjax.ship import AbstractShip, Heave
 from towjax.system import TowSystem
 from towjax.terminals import AbstractTerminal
 from towjax.vehicle import Vehicle
@@ -143,72 +143,21 @@ def validate_inputs(terminal: Any, inputs: Any, prefix: str = "controls") -> Any
 
 
 def validate_ship(ship: Any, prefix: str = "ship") -> None:
-    """The ship model.
-
-    - :class:`ShipMotion`: knot times strictly increasing, as many values as knots,
-      every number finite; start_position (3,) finite; shape "linear" or "cosine".
-    - :class:`~towjax.ship.WaypointPath`: waypoints (K, 2) finite with K >= 2, no
-      two consecutive ones equal; speed > 0 (m/s); dt > 0 (s); headings, track and
-      start_position finite.
-    - :class:`~towjax.ship.HeavingShip`: its ship as above and its heave
-      (:func:`validate_heave`, named ``ship.heave_*``).
-    - anything else: every array leaf finite.
-    """
-    if isinstance(ship, HeavingShip):
-        validate_ship(ship.ship, prefix)
-        validate_heave(ship.heave, prefix)
-        return
-    if isinstance(ship, WaypointPath):
-        wp = check_array(f"{prefix}.waypoints", ship.waypoints, shape=(None, 2))
-        if wp is not None:
-            if wp.shape[0] < 2:
-                raise ConfigError(f"{prefix}.waypoints", as_plain(wp),
-                                  "needs at least two waypoints [x, y] (m)")
-            same = np.flatnonzero(np.all(np.diff(wp, axis=0) == 0.0, axis=1))
-            if same.size:
-                i = int(same[0])
-                raise ConfigError(f"{prefix}.waypoints", as_plain(wp),
-                                  f"waypoints [{i}] and [{i + 1}] are the same point")
-        check_number(f"{prefix}.speed", ship.speed, minimum=0.0, strict=True)
-        check_number(f"{prefix}.dt", ship.dt, minimum=0.0, strict=True)
-        check_array(f"{prefix}.headings", ship.headings, shape=(None,))
-        check_array(f"{prefix}.track", ship.track, shape=(None, 2))
-        check_array(f"{prefix}.start_position", ship.start_position, shape=(3,))
-        return
-    if not isinstance(ship, ShipMotion):
-        check_finite_leaves(ship, prefix)
-        return
-    for times, values in (("speed_times", "speeds"), ("heading_times", "headings")):
-        t = check_array(f"{prefix}.{times}", getattr(ship, times), shape=(None,),
-                        increasing=True)
-        v = check_array(f"{prefix}.{values}", getattr(ship, values), shape=(None,))
-        if t is not None and v is not None and t.shape != v.shape:
-            raise ConfigError(f"{prefix}.{values}", as_plain(v),
-                              f"must have as many entries as {prefix}.{times} "
-                              f"({t.shape[0]}), got {v.shape[0]}")
-    check_array(f"{prefix}.start_position", ship.start_position, shape=(3,))
-    if ship.shape not in ("linear", "cosine"):
-        raise ConfigError(f"{prefix}.interpolation", ship.shape, 'must be "linear" or "cosine"')
+    """The ship model: an :class:`~towjax.ship.AbstractShip`, checked by its own ``check``
+    (:class:`~towjax.ship.ShipMotion`: knots increasing, as many values as knots;
+    :class:`~towjax.ship.WaypointPath`: at least two distinct consecutive waypoints,
+    speed and dt > 0; :class:`~towjax.ship.HeavingShip`: its ship and its heave,
+    named ``ship.heave_*``; every number finite)."""
+    if not isinstance(ship, AbstractShip):
+        raise ConfigError(f"{prefix}.type", type(ship).__name__,
+                          "must be a ship model (a subclass of towjax.ship.AbstractShip: "
+                          "ShipMotion, WaypointPath, HeavingShip)")
+    ship.check(prefix)
 
 
 def validate_heave(heave: Heave, prefix: str = "ship") -> None:
-    """Heave of the tow point: amplitudes (n,) finite (m), periods (n,) > 0 (s),
-    phases (n,) finite (rad), start finite (s), ramp >= 0 (s); named
-    ``ship.heave_amplitude``, ``ship.heave_period_s``, ``ship.heave_phase_deg``,
-    ``ship.heave_start_s``, ``ship.heave_ramp_s``."""
-    a = check_array(f"{prefix}.heave_amplitude", atleast_1d(heave.amplitudes),
-                    shape=(None,))
-    p = check_array(f"{prefix}.heave_period_s", atleast_1d(heave.periods), shape=(None,))
-    f = check_array(f"{prefix}.heave_phase_deg", atleast_1d(heave.phases), shape=(None,))
-    if p is not None and np.any(p <= 0.0):
-        raise ConfigError(f"{prefix}.heave_period_s", as_plain(p), "every period must be > 0 (s)")
-    for name, arr in (("heave_period_s", p), ("heave_phase_deg", f)):
-        if a is not None and arr is not None and arr.shape != a.shape:
-            raise ConfigError(f"{prefix}.{name}", as_plain(arr),
-                              f"must have as many entries as {prefix}.heave_amplitude "
-                              f"({a.shape[0]}), got {arr.shape[0]}")
-    check_number(f"{prefix}.heave_start_s", heave.start)
-    check_number(f"{prefix}.heave_ramp_s", heave.ramp, minimum=0.0)
+    """Heave of the tow point: :meth:`towjax.ship.Heave.check`."""
+    heave.check(prefix)
 
 
 def validate_current(current: Any, prefix: str = "current") -> None:

@@ -37,15 +37,20 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
+from jax import Array, lax
 
 from towjax import hydrodynamics as hd
 from towjax.checks import as_plain, as_scalar, check_array, check_number, check_symmetric, is_traced
 from towjax.errors import ConfigError
 from towjax.frames import angles_from_tangent, cable_frame, cross, euler_matrix, euler_rates
 from towjax.linalg import matvec
+from towjax.solver import dense_root
 from towjax.terminals import AbstractTerminal
 from towjax.water import Water
+
+#: The steady equilibrium's Newton stops at this max |moment residual| / (m g L): a few
+#: ulps of its terms (30 updates at most, which a level start needs only at large angles).
+EQUILIBRIUM_TOL = 1e-13
 
 HORIZONTAL, VERTICAL = "horizontal", "vertical"
 
@@ -309,21 +314,19 @@ class Vehicle(AbstractTerminal):
 
     def equilibrium(self, ship_velocity: Array, current: Array, inputs: Array, water: Water,
                     iterations: int = 30) -> Array:
-        """Euler angles of steady towing by damped Newton from a level attitude on the
-        ship's heading (a fixed iteration count, so forward-mode derivatives flow through
-        it; at most 0.2 rad per update)."""
+        """Euler angles of steady towing: damped Newton (at most 0.2 rad per update) from
+        a level attitude on the ship's heading, to round-off or ``iterations`` updates
+        (:func:`towjax.solver.dense_root`: derivatives by the implicit function theorem,
+        not through the iterations)."""
         heading = jnp.arctan2(ship_velocity[1], ship_velocity[0])
-        x0 = jnp.stack([0.0 * heading, 0.0 * heading, heading])
+        x0 = lax.stop_gradient(jnp.stack([0.0 * heading, 0.0 * heading, heading]))
 
-        def f(x):
-            return self.equilibrium_residual(x, ship_velocity, current, inputs, water)
+        def moments(x, p):
+            vehicle, s, c, u, w = p
+            return vehicle.equilibrium_residual(x, s, c, u, w)
 
-        def newton(_, x):
-            dx = jnp.linalg.solve(jax.jacfwd(f)(x), -f(x))
-            # at most 0.2 rad per update; smooth where dx -> 0, so derivatives stay finite
-            return x + dx * (0.2 / jnp.maximum(jnp.max(jnp.abs(dx)), 0.2))
-
-        return jax.lax.fori_loop(0, iterations, newton, x0)
+        return dense_root(moments, x0, (self, ship_velocity, current, inputs, water),
+                          tol=EQUILIBRIUM_TOL, max_iterations=iterations, max_step=0.2).x
 
     def steady_end(self, ship_velocity: Array, current: Array, inputs: Array, water: Water):
         """Cable-end tension and angles and Z of steady towing."""

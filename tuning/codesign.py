@@ -5,7 +5,7 @@ tracking requirement (depth RMS error <= 0.5 m, |pitch| <= 1 deg over the
 metrics window, surfaces clear of their limits), tuning the six controller gains
 together with the main wing's chord and span. For every candidate wing the trim
 deflections that hold the commanded initial depth level are solved inside the
-objective (:func:`towjax.trim.trim_traced`, differentiated implicitly), then the
+objective (:func:`towjax.trim.trim`, differentiated implicitly), then the
 closed-loop run starts from that wing's own steady state; the requirement enters
 as a quadratic penalty on the relative excess of each metric over its bound:
 
@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from towjax import metrics
-from towjax.trim import trim, trim_traced
+from towjax.trim import trim
 from tuning import paths
 from tuning.controller_tuning import GAIN_PATHS
 from tuning.optimizers import lbfgs, print_progress
@@ -89,7 +89,7 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
 
     def run(u):
         params, system = split(u)
-        deflections = trim_traced(system, depth0, 0.0, guess) if retrim else guess
+        deflections = trim(system, depth0, 0.0, guess)[0] if retrim else guess
         return sc.trajectory(system, params, inputs=deflections), system, deflections
 
     def loss(u):
@@ -107,7 +107,7 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
     res = lbfgs(loss, u0, maxiter=maxiter, progress=print_progress if progress else None)
     wall = time.perf_counter() - t0
     _, system1 = split(res.params)
-    trim1 = jax.jit(lambda s: trim_traced(s, depth0, 0.0, guess))(system1) if retrim else guess
+    trim1 = jax.jit(lambda s: trim(s, depth0, 0.0, guess)[0])(system1) if retrim else guess
     hist = np.asarray(res.history.loss)
     after = {k: float(np.exp(v)) for k, v in res.params.items()}
     return CodesignResult(before={k: float(v) for k, v in x0.items()}, after=after,

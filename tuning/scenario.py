@@ -13,9 +13,9 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from towjax import metrics, presets
+from towjax import presets
 from towjax.errors import ConfigError
-from towjax.paper import loop_limit_deg, metrics_window_start
+from towjax.paper import loop_limit_deg, metrics_window_start, paper_metrics
 from towjax.problem import Problem, solve
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions
@@ -99,8 +99,9 @@ class Scenario:
                  progress: bool = False) -> tuple[Trajectory, np.ndarray, dict]:
         """Full run at the Python edge (raises if a step fails): the trajectory, its
         commanded depth and the report of ``towjax paper``'s summary
-        (:func:`towjax.metrics.report`)."""
+        (:func:`towjax.paper.paper_metrics`: :func:`towjax.metrics.report` with the
+        loop's deflection limit)."""
         problem = dataclasses.replace(self.problem(system, params), steady_passes=None)
         traj = solve(problem, progress=progress)
-        return traj, traj.depth_command, metrics.report(
-            traj, t_from=self.t_from, limit=np.radians(loop_limit_deg(problem.loop)))
+        return traj, traj.depth_command, paper_metrics(
+            traj, limit_deg=loop_limit_deg(problem.loop), from_s=self.t_from)
