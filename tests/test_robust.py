@@ -106,6 +106,7 @@ def test_write_robust_writes_outputs(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert {"before", "after", "gains_before", "gains_after", "loss_history"} <= set(summary)
     assert summary["settings"]["resample"] is True and len(summary["loss_history"]) == 2
+    assert summary["stop_reason"] == "maxiter" and summary["skipped_iterations"] in (0, 1, 2)
     for key in ("before", "after"):
         assert summary[key]["n"] == 3 and math.isfinite(summary[key]["cost_mean"])
         assert "depth_rms_error_m" in summary[key]["metrics"]

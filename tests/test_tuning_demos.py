@@ -13,6 +13,7 @@ from towjax import presets
 from towjax.cli import main
 from towjax.config import config_from_dict, dump_toml, read_toml
 from tuning import paths
+from tuning.iterations import REASONS
 
 
 def test_paths_select_and_assign():
@@ -108,6 +109,7 @@ def test_tune_cli_controller_demo(tmp_path):
                   "newton_max_iterations", "compile_s", "run_s"}
     assert paper_keys <= set(summary["before"]) and paper_keys <= set(summary["after"])
     assert summary["wall_s"] > 0 and len(summary["loss_history"]) >= 1
+    assert summary["stop_reason"] in REASONS.values() and summary["skipped_iterations"] == 0
     assert summary["loss_history"][-1] <= summary["loss_history"][0]
     for name in ("tuned.toml", "loss_history.png", "before_after.png"):
         assert (out / name).stat().st_size > 0

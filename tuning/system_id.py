@@ -109,6 +109,7 @@ def demo(out: Path | None = None, *, perturbation: dict | None = None, seed: int
         "relative_std": rel_sd,
         "noise": {k: float(v) for k, v in NOISE.items()},
         "iterations": int(res.history.n_iterations),
+        "stop_reason": res.message, "skipped_iterations": 0,
         "final_cost": float(res.loss),
         "n_residuals": int(np.asarray(res.residual).size),
         "wall_s": time.perf_counter() - t0,

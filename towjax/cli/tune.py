@@ -11,6 +11,10 @@ Writes ``DIR/tuned.toml`` (the input configuration with the tuned values: ``towj
 paper --config`` and ``towjax run`` accept it), ``DIR/loss_history.png``,
 ``DIR/before_after.png`` and ``DIR/summary.json`` with ``before`` and ``after`` holding
 the metric keys of ``towjax paper``'s summary (paper-exact controller) and the wall time.
+Every ``summary.json`` has ``stop_reason`` (why the optimiser stopped:
+:data:`tuning.iterations.REASONS`; ``maxiter`` for robust tuning's fixed Adam budget)
+and ``skipped_iterations`` (iterations whose update was not taken: robust tuning's
+outlier gradients; L-BFGS and Gauss-Newton skip none, a failed line search stops them).
 """
 
 import argparse
@@ -29,6 +33,7 @@ from towjax.files import write_csv, write_json
 from towjax.plotting import plot_metric_histograms, pyplot, save_figure
 from tuning.codesign import codesign, designed
 from tuning.controller_tuning import apply_gains, gains_for_config, tune_controller
+from tuning.iterations import MAXITER, REASONS
 from tuning.robust import REPORTED, comparison_table, heldout_statistics, robust_tune
 from tuning.scenario import Scenario
 from tuning.system_id import Experiment, demo
@@ -116,7 +121,8 @@ def cmd_tune(args) -> int:
         extra = {"gains_before": gains_for_config(tr.before),
                  "gains_after": gains_for_config(tr.after), "tune_wall_s": tr.wall_s,
                  "iterations": int(tr.result.history.n_iterations),
-                 "optimizer_message": tr.result.message}
+                 "optimizer_message": tr.result.message,
+                 "stop_reason": tr.result.message, "skipped_iterations": 0}
         tuned.setdefault("controller", {}).update(gains_for_config(tr.after))
         hist = tr.loss_history
     else:  # codesign
@@ -131,7 +137,8 @@ def cmd_tune(args) -> int:
                  "trim_after_deg": np.degrees(np.asarray(final.inputs)).tolist(),
                  "gains_after": gains_for_config(gains), "tune_wall_s": cd.wall_s,
                  "iterations": int(cd.result.history.n_iterations),
-                 "optimizer_message": cd.result.message}
+                 "optimizer_message": cd.result.message,
+                 "stop_reason": cd.result.message, "skipped_iterations": 0}
         tuned.setdefault("controller", {}).update(gains_for_config(gains))
         tuned["body"] = {**tuned.get("body", {}), "fin": fin_tables(final.system.terminal)}
         d = np.degrees(np.asarray(final.inputs))
@@ -204,7 +211,8 @@ def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32
                "gains_after": gains_for_config(res.after),
                "gains_before_raw": res.before, "gains_after_raw": res.after,
                "loss_history": res.loss_history, "grad_norm_history": res.grad_norm_history,
-               "skipped_iterations": res.skipped, "wall_s": res.wall_s}
+               "stop_reason": REASONS[MAXITER], "skipped_iterations": res.skipped,
+               "wall_s": res.wall_s}
     write_json(out / "summary.json", summary)
     write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
     write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
