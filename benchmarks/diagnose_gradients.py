@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def diagnose(segments: int, horizons: list[float], temperatures: list[float], h: float,
-             n_line: int, span: float) -> dict:
+             n_line: int, span: float, scales: list[float]) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -61,29 +61,34 @@ def diagnose(segments: int, horizons: list[float], temperatures: list[float], h:
         jax.block_until_ready(gradient(u0, jnp.asarray(temperatures[0])))
         jax.block_until_ready(forward(u0, jnp.asarray(temperatures[0])))
         compile_s = time.perf_counter() - t0
-        for temperature in temperatures:
+        last = k == len(horizons) - 1
+        points = [(1.0, t) for t in temperatures] + (
+            [(s, t) for s in scales if s != 1.0 for t in temperatures] if last else [])
+        for scale, temperature in points:
             tau = jnp.asarray(temperature)
+            u = {p: v + (np.log(scale) if p.endswith("K_U") else 0.0) for p, v in u0.items()}
             t0 = time.perf_counter()
-            value, g = jax.block_until_ready(gradient(u0, tau))
+            value, g = jax.block_until_ready(gradient(u, tau))
             grad_s = time.perf_counter() - t0
             g = np.array([float(g[p]) for p in GAIN_PATHS])
             fd = np.zeros_like(g)
             for i, p in enumerate(GAIN_PATHS):
-                up = {**u0, p: u0[p] + h}
-                dn = {**u0, p: u0[p] - h}
+                up = {**u, p: u[p] + h}
+                dn = {**u, p: u[p] - h}
                 fd[i] = (float(forward(up, tau)) - float(forward(dn, tau))) / (2 * h)
             err = float(np.linalg.norm(g - fd) / max(np.linalg.norm(fd), 1e-300))
             cos = float(g @ fd / max(np.linalg.norm(g) * np.linalg.norm(fd), 1e-300))
-            rows.append(dict(horizon_s=horizon, smoothing=temperature, loss=float(value),
+            rows.append(dict(horizon_s=horizon, smoothing=temperature, ku_scale=scale,
+                             loss=float(value),
                              grad_norm=float(np.linalg.norm(g)),
                              fd_norm=float(np.linalg.norm(fd)), rel_error=err, cosine=cos,
                              gradient=g.tolist(), central_differences=fd.tolist(),
                              gradient_s=grad_s, compile_s=compile_s))
-            if k == len(horizons) - 1:  # the loss along the steepest-descent direction
+            if last and scale == 1.0:  # the loss along the steepest-descent direction
                 d = -g / np.linalg.norm(g)
                 s = np.linspace(-span, span, n_line)
                 lines[str(temperature)] = dict(step=s.tolist(), loss=[
-                    float(forward({p: u0[p] + si * d[i] for i, p in enumerate(GAIN_PATHS)},
+                    float(forward({p: u[p] + si * d[i] for i, p in enumerate(GAIN_PATHS)},
                                   tau)) for si in s])
     return dict(rows=rows, lines=lines)
 
@@ -105,9 +110,9 @@ def plot(result: dict, path: Path) -> None:
 
     rows = result["rows"]
     temps = sorted({r["smoothing"] for r in rows})
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8), layout="constrained")
     for tau in temps:
-        sel = [r for r in rows if r["smoothing"] == tau]
+        sel = [r for r in rows if r["smoothing"] == tau and r["ku_scale"] == 1.0]
         hz = [r["horizon_s"] for r in sel]
         axes[0].semilogy(hz, [r["grad_norm"] for r in sel], "o-", label=f"smoothing {tau:g}")
         axes[1].semilogy(hz, [max(r["rel_error"], 1e-16) for r in sel], "o-",
@@ -116,6 +121,15 @@ def plot(result: dict, path: Path) -> None:
     axes[0].set_ylabel("|dJ/d log K| (reverse mode)")
     axes[1].set_xlabel("horizon after switch-on (s)")
     axes[1].set_ylabel("|g - g_FD| / |g_FD|")
+    h_last = max(r["horizon_s"] for r in rows)
+    for tau in temps:
+        sel = sorted((r for r in rows if r["smoothing"] == tau and r["horizon_s"] == h_last),
+                     key=lambda r: r["ku_scale"])
+        err = [r["rel_error"] if np.isfinite(r["rel_error"]) else 1e300 for r in sel]
+        axes[3].loglog([r["ku_scale"] for r in sel], [max(e, 1e-16) for e in err], "o-",
+                       label=f"smoothing {tau:g}")
+    axes[3].set_xlabel(f"K_U / preset K_U (both loops), H = {h_last:g} s")
+    axes[3].set_ylabel("|g - g_FD| / |g_FD| (1e300: NaN/inf)")
     for tau, line in result["lines"].items():
         f = np.asarray(line["loss"])
         axes[2].plot(line["step"], f - f[len(f) // 2], label=f"smoothing {float(tau):g}")
@@ -128,11 +142,18 @@ def plot(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def replot(json_path: Path, png: Path) -> None:
+    """The figure again from a JSON this script wrote."""
+    plot(json.loads(json_path.read_text()), png)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--segments", type=int, default=20)
     ap.add_argument("--horizons", type=float, nargs="+", default=[100, 200, 400, 800, 1200])
     ap.add_argument("--smoothing", type=float, nargs="+", default=[0.05, 0.2, 1.0])
+    ap.add_argument("--scales", type=float, nargs="+", default=[1, 2, 4, 8],
+                    help="factors on both output gains K_U, at the longest horizon")
     ap.add_argument("--h", type=float, default=1e-4)
     ap.add_argument("--line", type=int, default=41)
     ap.add_argument("--span", type=float, default=0.05)
@@ -141,15 +162,15 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     result = diagnose(args.segments, args.horizons, args.smoothing, args.h, args.line,
-                      args.span)
+                      args.span, args.scales)
     for line in result["lines"].values():
         line["roughness"] = roughness(line["step"], line["loss"])
     result.update(settings=vars(args) | {"json": str(args.json), "plot": str(args.plot)},
                   machine=platform.platform(), wall_s=time.perf_counter() - t0)
-    print(f"{'H (s)':>7s} {'smoothing':>9s} {'loss':>10s} {'|g|':>10s} {'|g_FD|':>10s} "
-          f"{'rel err':>9s} {'cosine':>8s}")
+    print(f"{'H (s)':>7s} {'K_U x':>5s} {'smoothing':>9s} {'loss':>10s} {'|g|':>10s} "
+          f"{'|g_FD|':>10s} {'rel err':>9s} {'cosine':>8s}")
     for r in result["rows"]:
-        print(f"{r['horizon_s']:7.0f} {r['smoothing']:9.3g} {r['loss']:10.4g} "
+        print(f"{r['horizon_s']:7.0f} {r['ku_scale']:5.3g} {r['smoothing']:9.3g} {r['loss']:10.4g} "
               f"{r['grad_norm']:10.3e} {r['fd_norm']:10.3e} {r['rel_error']:9.2e} "
               f"{r['cosine']:8.5f}")
     for tau, line in result["lines"].items():
