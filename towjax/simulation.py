@@ -4,8 +4,9 @@ discretisation, Newton step).
 Each step (paper's flow chart, steps 3-5): ship motion at t^{i+1} -> currents at
 the previous positions -> predictor -> Newton on the step equations with the
 structured solve -> rates, positions. A step that fails (no convergence, slack
-cable, non-finite values) freezes the state and is reported with its time; the
-Python entry point raises unless asked not to.
+cable, non-finite values) freezes the state and is reported with its time;
+:func:`towjax.solve` (the Python entry point, :mod:`towjax.problem`) raises unless asked
+not to.
 """
 
 import dataclasses
