@@ -14,7 +14,8 @@ tracking_objective`, window from the switch-on), with respect to the six log-gai
   gradients of long runs unreliable.
 
     python benchmarks/diagnose_gradients.py [--segments 20] [--horizons 100 200 400 800
-        1200] [--smoothing 0.05 0.2 1.0] [--h 1e-4] [--line 41] [--span 0.05]
+        1200] [--smoothing 0.05 0.2 1.0] [--scales 1 2 4 8] [--scales-at-every-horizon]
+        [--h 1e-4] [--line 41] [--span 0.05]
         [--json PATH] [--plot PATH]
 
 Prints a table, writes ``benchmarks/results/gradient_diagnosis.json`` (or ``--json``)
@@ -33,7 +34,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def diagnose(segments: int, horizons: list[float], temperatures: list[float], h: float,
-             n_line: int, span: float, scales: list[float]) -> dict:
+             n_line: int, span: float, scales: list[float], every_horizon: bool = False
+             ) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -63,7 +65,8 @@ def diagnose(segments: int, horizons: list[float], temperatures: list[float], h:
         compile_s = time.perf_counter() - t0
         last = k == len(horizons) - 1
         points = [(1.0, t) for t in temperatures] + (
-            [(s, t) for s in scales if s != 1.0 for t in temperatures] if last else [])
+            [(s, t) for s in scales if s != 1.0 for t in temperatures]
+            if last or every_horizon else [])
         for scale, temperature in points:
             tau = jnp.asarray(temperature)
             u = {p: v + (np.log(scale) if p.endswith("K_U") else 0.0) for p, v in u0.items()}
@@ -154,6 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--smoothing", type=float, nargs="+", default=[0.05, 0.2, 1.0])
     ap.add_argument("--scales", type=float, nargs="+", default=[1, 2, 4, 8],
                     help="factors on both output gains K_U, at the longest horizon")
+    ap.add_argument("--scales-at-every-horizon", action="store_true",
+                    help="evaluate the K_U factors at every horizon, not only the longest")
     ap.add_argument("--h", type=float, default=1e-4)
     ap.add_argument("--line", type=int, default=41)
     ap.add_argument("--span", type=float, default=0.05)
@@ -162,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     result = diagnose(args.segments, args.horizons, args.smoothing, args.h, args.line,
-                      args.span, args.scales)
+                      args.span, args.scales, args.scales_at_every_horizon)
     for line in result["lines"].values():
         line["roughness"] = roughness(line["step"], line["loss"])
     result.update(settings=vars(args) | {"json": str(args.json), "plot": str(args.plot)},
