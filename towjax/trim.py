@@ -124,9 +124,12 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
         _JACOBIANS[key] = jax.jit(lambda p, prm: jax.jacfwd(
             lambda x: shooting_outputs(*make(x, prm[0]))[sel])(p) / prm[2][:, None])
 
+    last = {}  # the outputs of the latest evaluation: at the solution when it returns
+
     def residual(p, prm):
         q, tg, e = prm
-        return (steady_outputs(*make(p, q), passes)[jnp.asarray(select)] - tg) / e
+        last["outputs"] = steady_outputs(*make(p, q), passes)
+        return (last["outputs"][jnp.asarray(select)] - tg) / e
 
     root = dense_root(residual, p0, (params, targets, tol), tol=1.0,
                       max_iterations=max_iterations, jacobian=_JACOBIANS[key], host=True)
@@ -135,7 +138,7 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
                                int(root.iterations), what=what, hint=(
                                    "the targets may be out of the fins' reach: check the "
                                    "depth and pitch asked for, or start from another guess"))
-    return root.x, steady_outputs(*make(root.x, params), passes)
+    return root.x, last["outputs"]
 
 
 def _with_deflections(deflections: Array, system: TowSystem) -> tuple[TowSystem, Array]:

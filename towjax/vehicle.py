@@ -37,7 +37,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array, lax
+from jax import Array
 
 from towjax import hydrodynamics as hd
 from towjax.checks import as_plain, as_scalar, check_array, check_number, check_symmetric, is_traced
@@ -319,7 +319,7 @@ class Vehicle(AbstractTerminal):
         (:func:`towjax.solver.dense_root`: derivatives by the implicit function theorem,
         not through the iterations)."""
         heading = jnp.arctan2(ship_velocity[1], ship_velocity[0])
-        x0 = lax.stop_gradient(jnp.stack([0.0 * heading, 0.0 * heading, heading]))
+        x0 = jnp.stack([0.0 * heading, 0.0 * heading, heading])  # steers only: no tangent
 
         def moments(x, p):
             vehicle, s, c, u, w = p
