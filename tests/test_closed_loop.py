@@ -76,3 +76,37 @@ def test_paper_scenario_meets_the_papers_claims():
     assert m["pitch_max_abs_deg"] <= 1.0
     assert m["time_at_deflection_limit_frac"] <= 0.05
     assert m["delta_main_corr_with_cmd"] < -0.3  # deeper command -> less lift
+
+
+@pytest.mark.slow  # one compile of a 600 s closed loop, ~1 min
+def test_integral_action_removes_the_steady_error_of_a_current():
+    """A following current of 0.2 m/s moves the trim. With integral action the
+    positional fuzzy controller (smooth mode, so no quantisation dead band) settles on
+    the deflections of the trim solver (an independent Newton solve of the steady
+    equations, towjax.trim) at the commanded depth and pitch; without it a steady
+    depth error remains, of the size K_U z(K_E E) = (trim change) requires."""
+    import dataclasses
+
+    from towjax.currents import UniformCurrent
+    from towjax.trim import trim
+
+    system = dataclasses.replace(presets.paper(8), current=UniformCurrent(
+        velocity_xyz=jnp.array([0.2, 0.0, 0.0])))
+    d0 = presets.paper_deflections()
+    depth = 253.6
+    expected, _ = trim(system, depth, 0.0, guess=d0)
+    cmd = tj.Schedule(times=jnp.array([0.0, 1.0]), values=jnp.array([[depth, 0.0]] * 2))
+
+    def final(integral_gains):
+        params = presets.paper_controller(mode="smooth", integral_gains=integral_gains)
+        loop = ControlLoop(params, cmd, 0.0)
+        r = tj.solve(tj.Problem(system, dt=0.1, t_end=600.0, output_interval=10.0,
+                                inputs=d0, loop=loop))
+        return r.depth[-1], r.deflections[-1], r
+
+    depth_pi, delta_pi, r = final((0.004, 0.01))
+    assert abs(depth_pi - depth) < 0.01, r.depth
+    np.testing.assert_allclose(delta_pi, expected, atol=2e-4)  # rad
+    depth_p, delta_p, _ = final((0.0, 0.0))
+    assert abs(depth_p - depth) > 0.2  # the positional form alone: a steady error
+    assert abs(delta_p[0] - expected[0]) < 2e-3  # ... at about the same deflection

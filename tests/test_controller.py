@@ -256,6 +256,36 @@ def test_rate_and_deflection_limits(params):
     assert np.any(reach)                          # and the deflection limit
 
 
+def test_integral_action_of_the_positional_form_and_its_anti_windup():
+    """With the fuzzy surface at zero (|K_E E| < 1/2 grade, exact mode), the deflection
+    is delta_trim - K_I int E dt exactly; once the next step would pass the deflection
+    limit the integral stops (conditional integration, as for the PID), so the output
+    holds its last value inside the limit and leaves it as soon as the error reverses."""
+    dt, error, k_i = 0.1, 0.05, 0.2  # s, m, rad/(m s): 1e-3 rad per step
+    params = ctl.fuzzy_params(depth_gains=(1.0, 1.0, 0.02), pitch_gains=(1.0, 1.0, 0.02),
+                              integral_gains=(k_i, 0.0), delta_min=-0.0505, delta_max=0.0505)
+    meas = jnp.array([100.0, 0.0])
+    s = ctl.init_state(params, jnp.zeros(2), meas)
+    deflections, integrals = [], []
+    for _ in range(80):
+        s, d = ctl.step(params, s, 0.0, dt, meas + jnp.array([error, 0.0]), meas)
+        deflections.append(float(d[0]))
+        integrals.append(float(s.integral[0]))
+    n = np.minimum(np.arange(1, 81), 50)  # step 51 would pass -0.0505 rad
+    np.testing.assert_allclose(deflections, -k_i * error * dt * n, rtol=1e-12)
+    np.testing.assert_allclose(integrals, error * dt * n, rtol=1e-12)
+    # the error reverses: the deflection leaves the limit at once
+    s, d = ctl.step(params, s, 0.0, dt, meas - jnp.array([error, 0.0]), meas)
+    assert float(d[0]) > deflections[-1]
+    # no integral gain: the paper's controller, the same deflections as before it existed
+    p0 = ctl.fuzzy_params(depth_gains=(30.0, 1.0, 0.02))
+    s0 = ctl.init_state(p0, jnp.zeros(2), meas)
+    _, d0 = ctl.step(p0, s0, 0.0, dt, meas + jnp.array([error, 0.0]), meas)
+    z = ctl.fuzzy_z(p0.depth, 30.0 * error, 0.0)  # first step: no error rate
+    step_max = float(p0.rate_limit[0]) * dt
+    assert float(d0[0]) == float(jnp.clip(0.02 * z, -step_max, step_max)) != 0.0
+
+
 def test_default_limits():
     p = ctl.fuzzy_params()
     np.testing.assert_allclose(p.delta_max, [math.radians(25.0)] * 2)

@@ -25,6 +25,8 @@ from towjax.controller import FuzzyParams, PIDParams
 from towjax.errors import ConfigError
 from towjax.paper import paper_metrics
 from towjax.schedules import Schedule
+from tuning import paths
+from tuning.controller_tuning import gain_paths_for, gains_for_config
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "paper.toml"
@@ -88,6 +90,12 @@ def test_fuzzy_gains_and_limits_in_rad():
     np.testing.assert_allclose(p.delta_min, [-20 * d] * 2)
     np.testing.assert_allclose(p.rate_limit, [5 * d] * 2)
     assert float(p.smoothing) == pytest.approx(0.1)
+    assert float(p.depth.K_I) == float(p.pitch.K_I) == 0.0  # the paper's: no integral
+    p = _cfg({"integral_gains": [0.1, 0.02]}).loop.params
+    np.testing.assert_allclose([p.depth.K_I, p.pitch.K_I], [0.1 * d, 0.02])
+    gains = {k: float(paths.select(p, (k,))[k]) for k in gain_paths_for(p)}
+    assert len(gains) == 8  # integral gains > 0 are tuned too
+    np.testing.assert_allclose(gains_for_config(gains)["integral_gains"], [0.1, 0.02])
 
 
 def test_pid_gains_in_rad_and_defaults():
@@ -125,6 +133,10 @@ def test_commands():
     ({"type": "none", "start_s": 0.0}, None, "controller.start_s"),
     ({"delta_limit_deg": -5.0}, None, "controller.delta_limit_deg"),
     ({"rate_limit_deg_s": 0.0}, None, "controller.rate_limit_deg_s"),
+    ({"integral_gains": [0.1, -1.0]}, None, "controller.integral_gains[1]"),
+    ({"integral_gains": [0.1]}, None, "controller.integral_gains"),
+    ({"output_form": "incremental", "integral_gains": [0.1, 0.0]}, None,
+     "controller.integral_gains"),
     ({"start_s": "soon"}, None, "controller.start_s"),
     ({}, {"type": "ramp"}, "command.type"),
     ({}, {"amplitude": 5.0}, "command.amplitude"),

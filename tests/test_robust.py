@@ -78,7 +78,8 @@ def test_robust_tuning_reduces_the_training_objective(fixed_batch):
 @pytest.mark.slow  # two compilations, ~150 s of CPU
 def test_heldout_before_and_after(fixed_batch):
     res = fixed_batch
-    for held in (res.heldout_before, res.heldout_after):
+    for held in (res.heldout_before, res.heldout_after, res.heldout_exact_before,
+                 res.heldout_exact_after):
         assert held.n == 3 and not held.failed.any()
         assert np.all(np.isfinite(held.metrics["tracking_cost"]))
     # The same held-out scenarios before and after (one compiled forward program): only
@@ -107,11 +108,13 @@ def test_write_robust_writes_outputs(tmp_path, capsys):
     assert {"before", "after", "gains_before", "gains_after", "loss_history"} <= set(summary)
     assert summary["settings"]["resample"] is True and len(summary["loss_history"]) == 2
     assert summary["stop_reason"] == "maxiter" and summary["skipped_iterations"] in (0, 1, 2)
-    for key in ("before", "after"):
+    assert summary["output_form"] == "positional"
+    assert summary["settings"]["bounds"]["depth.K_U"][1] == pytest.approx(math.radians(0.9))
+    for key in ("before", "after", "before_exact", "after_exact"):
         assert summary[key]["n"] == 3 and math.isfinite(summary[key]["cost_mean"])
         assert "depth_rms_error_m" in summary[key]["metrics"]
-    for name in ("heldout_before.csv", "heldout_after.csv", "loss_history.png",
-                 "heldout_histograms.png"):
+    for name in ("heldout_before.csv", "heldout_after.csv", "heldout_exact_before.csv",
+                 "heldout_exact_after.csv", "loss_history.png", "heldout_histograms.png"):
         assert (out / name).stat().st_size > 0, name
     assert "tracking_cost" in capsys.readouterr().out
 

@@ -47,6 +47,14 @@ def test_solve_is_one_function_concrete_and_traced(concrete):
     np.testing.assert_array_equal(concrete.depth_command, concrete.depth)
 
 
+def test_solve_of_constants_inside_jit_takes_the_traced_path(concrete):
+    """Every leaf a constant closed over, but inside jit: every array computed from
+    them is staged, so solve (and its steady state) must take the traced path."""
+    traced = jax.jit(lambda: tj.solve(_problem()))().to_numpy()
+    assert traced.status == 0 and traced.steady_ok
+    np.testing.assert_allclose(traced.y, concrete.y, rtol=1e-12, atol=1e-9)
+
+
 def test_simulate_and_closed_loop_run_are_wrappers_of_solve(concrete):
     system = sphere_system(8, ship=SHIP)
     ss = tj.steady_state(system)
@@ -123,6 +131,7 @@ def test_report_is_metrics_as_numbers_with_the_correlation(paper_run):
     m = metrics.metrics(paper_run, t_from=310.0, limit=np.radians(25.0))
     for key, value in m.items():
         assert rep[key] == pytest.approx(float(value)), key
+    assert rep["failed"] is False  # a bool (it was ~True == -2 for a concrete run)
     w = paper_run.t >= 310.0
     expected = np.corrcoef(paper_run.deflections[w, 0], paper_run.depth_command[w])[0, 1]
     assert rep["delta_main_corr_with_cmd"] == pytest.approx(expected, rel=1e-10)

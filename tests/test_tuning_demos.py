@@ -1,6 +1,7 @@
 """The design-study machinery: leaf paths, TOML output, the differentiable
 trim, system identification and the ``towjax tune`` command (tiny settings)."""
 
+import dataclasses
 import json
 
 import jax
@@ -153,3 +154,50 @@ def test_metrics_against_numpy():
     assert abs(float(depth_rms(traj, 4.0)) - np.sqrt(np.mean(e**2) + 1e-12)) < 1e-12
     assert abs(float(m["min_seabed_clearance_m"]) - np.min(300 - depth)) < 1e-12
     assert float(m["top_tension_max_N"]) == 2e3 and not bool(m["failed"])
+
+
+def test_smooth_max_ignores_large_values_outside_the_window():
+    """A sample outside the window far above the in-window max (a transient before the
+    metrics start) must not overflow exp: it made the whole tracking cost NaN."""
+    from towjax.metrics import smooth_max_abs
+
+    x = jnp.array([80.0, -50.0, 0.3, -0.5, 0.4])
+    w = jnp.array([0.0, 0.0, 1.0, 1.0, 1.0])
+    v, g = jax.value_and_grad(lambda x: smooth_max_abs(x, w, 50.0))(x)
+    # the reference: log-sum-exp of the in-window samples only
+    ref = np.log(np.sum(np.exp(50.0 * np.sqrt(np.array([0.3, 0.5, 0.4]) ** 2 + 1e-12)))) / 50
+    assert float(v) == pytest.approx(ref, rel=1e-12)
+    assert np.all(np.isfinite(np.asarray(g))) and float(g[0]) == float(g[1]) == 0.0
+
+
+def test_gain_space_bounds_hold_and_round_trip():
+    """Log-gains, and the bounded gains inside their interval for any u."""
+    import math
+
+    from towjax.errors import ConfigError
+    from tuning.controller_tuning import GAIN_BOUNDS, GainSpace, default_bounds
+
+    space = GainSpace.from_dict(GAIN_BOUNDS)
+    assert hash(space) == hash(GainSpace.from_dict(dict(GAIN_BOUNDS)))  # jit-static
+    x = {"depth.K_D": 5.0, "depth.K_U": math.radians(0.5), "pitch.K_U": math.radians(0.2)}
+    u = space.to_u(x)
+    assert float(u["depth.K_D"]) == pytest.approx(math.log(5.0), rel=1e-15)
+    for k, v in space.from_u(u).items():
+        assert float(v) == pytest.approx(x[k], rel=1e-13)
+    for far in (-1e3, -30.0, 30.0, 1e3):
+        for k, (lo, hi) in GAIN_BOUNDS.items():
+            v = float(space.from_u({k: jnp.asarray(far)})[k])
+            assert lo <= v <= hi and min(v - lo, hi - v) < 1e-9 * hi
+    g = jax.grad(lambda u: space.from_u({"depth.K_U": u})["depth.K_U"])(u["depth.K_U"])
+    assert 0.0 < float(g) < math.radians(0.9)
+    # a start outside (or on) a bound is moved inside, with a warning naming the gain
+    with pytest.warns(UserWarning, match="depth.K_U"):
+        x1 = space.start({"depth.K_U": math.radians(1.0), "depth.K_D": 5.0})
+    lo, hi = GAIN_BOUNDS["depth.K_U"]
+    assert lo < float(x1["depth.K_U"]) < hi and x1["depth.K_D"] == 5.0
+    assert float(x1["depth.K_U"]) == pytest.approx(hi * (lo / hi) ** 0.05, rel=1e-12)
+    with pytest.raises(ConfigError, match="0 < lo < hi"):
+        GainSpace.from_dict({"depth.K_U": (1.0, 0.5)}).start({})
+    p = presets.paper_controller(mode="smooth")
+    assert default_bounds(p) == GAIN_BOUNDS
+    assert default_bounds(dataclasses.replace(p, output_form="incremental")) == {}

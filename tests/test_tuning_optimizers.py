@@ -21,6 +21,7 @@ from tuning.least_squares import gauss_newton
 from tuning.optimizers import (
     REASONS,
     ProgressPrinter,
+    _lbfgs_jit,
     adam,
     adam_init,
     adam_update,
@@ -153,6 +154,20 @@ def test_lbfgs_closure_over_traced_data():
         np.testing.assert_allclose(solve(b), np.linalg.solve(A_SPD, b), atol=1e-10)
 
 
+def test_lbfgs_args_are_data_of_one_compiled_loop():
+    """args reach the objective as data: two right-hand sides, one compile."""
+    def objective(x, b):
+        return 0.5 * x @ A_SPD @ x - b @ x
+
+    before = _lbfgs_jit._cache_size()
+    for b in (B_VEC, 2.0 * B_VEC):
+        res = lbfgs(objective, jnp.zeros(8), gtol=1e-12, args=(b,))
+        np.testing.assert_allclose(res.params, np.linalg.solve(A_SPD, b), atol=1e-10)
+    assert _lbfgs_jit._cache_size() == before + 1
+    with pytest.raises(ValueError, match="args must be a tuple"):
+        lbfgs(objective, jnp.zeros(8), args=B_VEC)
+
+
 def test_lbfgs_xtol_ftol():
     res = lbfgs(quadratic, jnp.zeros(8), gtol=0.0, ftol=1e-10)
     assert res.message == "ftol" and res.success
@@ -178,6 +193,12 @@ def test_non_finite_objective_stops_with_finite_params():
     assert res.message == "non-finite" and not res.success
     assert int(res.history.n_iterations) == 0
     np.testing.assert_array_equal(res.params, np.zeros(3))
+
+    # a finite gradient whose norm overflows is no gradient either: it used to give a
+    # zero step and a "converged" ftol stop at the start
+    res = lbfgs(lambda x: 1e200 * jnp.sum(x**2) + 1e300 * x[0], jnp.ones(3), ftol=1e-3)
+    assert res.message == "non-finite" and not res.success
+    assert int(res.history.n_iterations) == 0
 
     res = lbfgs(nan_wall, jnp.zeros(3), maxiter=50)
     assert res.message in ("non-finite", "line search failed")

@@ -12,6 +12,7 @@ import numbers
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from towjax.errors import ConfigError
@@ -98,6 +99,15 @@ def time_grid(dt: Any, t_end: Any, output_interval: Any = None, *, prefix: str =
 def is_traced(value: Any) -> bool:
     """True if ``value`` is (or contains) a JAX tracer, i.e. has no concrete value."""
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(value))
+
+
+def must_trace(value: Any) -> bool:
+    """True if a computation on ``value`` can only be traced: ``value`` holds a tracer,
+    or ``jax.jit`` is tracing (then every array computed even from constants closed
+    over is abstract, so no Python-side check or conversion of a result can run).
+    The entry points with a concrete path (checks, compiled segments, raised errors)
+    and a traced one choose by this."""
+    return is_traced(value) or isinstance(jnp.zeros(()), jax.core.Tracer)
 
 
 def as_scalar(field: str, value: Any) -> float:

@@ -195,6 +195,9 @@ KEYS: dict[tuple[str, str], tuple[str, str]] = {
                                       "(K_U in deg/s per grade, incremental)"),
     ("[controller]", "pitch_gains"): ("grades/deg, grades/(deg/s), deg/grade",
                                       "[K_E, K_D, K_U] > 0 [3, 3, 0.2]"),
+    ("[controller]", "integral_gains"): ("deg/(m s), deg/(deg s)", "[K_I depth, K_I pitch] ≥ 0 "
+                                         "of the positional form: delta -= K_I int E dt "
+                                         "[0, 0]"),
     ("[controller]", "smoothing"): ("grades", "temperature of the smooth mode [0.05]"),
     ("[controller]", "depth"): ("deg/m, deg/(m s), deg/(m/s)", "PID [kp, ki, kd] ≥ 0 "
                                 "[6, 0.05, 3]"),

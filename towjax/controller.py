@@ -188,6 +188,12 @@ class FuzzyLoop:
         widths: (2, 7) input-set half-widths, grades, > 0.
         consequents: (7, 7) output-set centre of each rule, grades (rows dE, columns E).
         out_width: half-width of the output sets, grades, > 0.
+        K_I: integral gain of the positional form, >= 0, rad per unit of error and s
+            (rad/(m s) depth, rad/(rad s) pitch): delta = delta_trim + K_U z - K_I int E
+            dt, the integral frozen while the output is beyond a deflection limit in the
+            direction it pushes (anti-windup, as for :class:`PIDParams`). 0 (the
+            default): the paper's controller. Must be 0 for the incremental form, which
+            integrates already.
     """
 
     K_E: Array
@@ -197,6 +203,7 @@ class FuzzyLoop:
     widths: Array
     consequents: Array
     out_width: Array
+    K_I: Array = dataclasses.field(default_factory=lambda: jnp.zeros((), jnp.float64))
 
 
 @jax.tree_util.register_dataclass
@@ -231,12 +238,20 @@ class FuzzyParams(AbstractController):
     def raw_deflection(self, state: ControllerState, error: Array, d_error: Array,
                        dt: Array) -> tuple[Array, Array]:
         """The fuzzy law per loop: z from the scaled inputs (K_E E, K_D dE), then
-        delta_trim + K_U z (positional) or delta(i-1) + K_U z dt (incremental)."""
+        delta_trim + K_U z - K_I int E dt (positional; anti-windup as for the PID) or
+        delta(i-1) + K_U z dt (incremental)."""
         loops = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), self.depth, self.pitch)
         z = jax.vmap(lambda lp, e, de: fuzzy_z(lp, lp.K_E * e, lp.K_D * de, self.mode,
                                                self.smoothing))(loops, error, d_error)
         if self.output_form == "positional":
-            return state.delta_trim + loops.K_U * z, state.integral
+            fuzzy = state.delta_trim + loops.K_U * z
+            new_integral = state.integral + error * dt
+            raw = fuzzy - loops.K_I * new_integral
+            pushes = -loops.K_I * error
+            saturated = ((raw > self.delta_max) & (pushes > 0)) | (
+                (raw < self.delta_min) & (pushes < 0))
+            integral = jnp.where(saturated, state.integral, new_integral)
+            return fuzzy - loops.K_I * integral, integral
         if self.output_form == "incremental":
             return state.prev_deflection + loops.K_U * z * dt, state.integral
         raise ConfigError("controller.output_form", self.output_form,
@@ -268,6 +283,12 @@ class FuzzyParams(AbstractController):
             ow = np.asarray(loop.out_width)
             _check(f"{f}.out_width", ow, ow.shape == () and bool(ow > 0),
                    "a positive half-width, grades")
+        ki = np.array([np.asarray(self.depth.K_I), np.asarray(self.pitch.K_I)])
+        _check("controller.integral_gains", ki, ki.shape == (2,) and bool(np.all(ki >= 0))
+               and bool(np.all(np.isfinite(ki))), "two finite gains >= 0 (depth, pitch)")
+        _check("controller.integral_gains", ki, self.output_form == "positional"
+               or not np.any(ki > 0), "zero for the incremental output form (it integrates "
+               "already)")
         sm = np.asarray(self.smoothing)
         _check("controller.smoothing", sm, sm.shape == () and bool(np.isfinite(sm)) and
                (bool(sm > 0) or self.mode == "exact"), "a finite temperature > 0, grades")
@@ -394,6 +415,19 @@ def gains_to_config_units(depth: Sequence[float], pitch: Sequence[float]
             [float(pke) * per_deg, float(pkd) * per_deg, math.degrees(pku)])
 
 
+def integral_gains_from_config_units(gains: Sequence[float]) -> tuple[float, float]:
+    """(K_I depth rad/(m s), K_I pitch rad/(rad s)) from ``[controller] integral_gains``
+    (deg/(m s), deg/(deg s))."""
+    depth, pitch = (float(v) for v in gains)
+    return math.radians(depth), pitch
+
+
+def integral_gains_to_config_units(gains: Sequence[float]) -> list[float]:
+    """The inverse of :func:`integral_gains_from_config_units`."""
+    depth, pitch = (float(v) for v in np.asarray(gains, dtype=float).ravel())
+    return [math.degrees(depth), pitch]
+
+
 def fuzzy_params(
     *,
     mode: str = "exact",
@@ -407,6 +441,7 @@ def fuzzy_params(
     rate_limit: float | Sequence[float] = DEFAULT_RATE_LIMIT,
     smoothing: float = DEFAULT_SMOOTHING,
     limit_smoothing: float = 0.0,
+    integral_gains: Sequence[float] = (0.0, 0.0),
 ) -> FuzzyParams:
     """Validated :class:`FuzzyParams` with the paper's sets and the rules of ``table``.
 
@@ -422,6 +457,8 @@ def fuzzy_params(
         rate_limit: deflection-rate limits, rad/s (scalar or (main, tail)).
         smoothing: temperature of the smooth mode, grades.
         limit_smoothing: 0 (hard limits) or the softplus width of the limits, rad.
+        integral_gains: (K_I depth rad/(m s), K_I pitch rad/(rad s)) >= 0 of the
+            positional form (:class:`FuzzyParams`); (0, 0) is the paper's controller.
 
     Raises:
         ConfigError: on unknown names, non-positive gains, or limits with min >= max.
@@ -429,8 +466,12 @@ def fuzzy_params(
     _check_name("controller.table", table, TABLES)
     dg, pg = _gains3("controller.depth_gains", depth_gains), _gains3(
         "controller.pitch_gains", pitch_gains)
+    ki = tuple(float(v) for v in np.asarray(integral_gains, dtype=float).ravel())
+    if len(ki) != 2:
+        raise ConfigError("controller.integral_gains", list(ki), "two gains (depth, pitch)")
     params = FuzzyParams(
-        depth=default_loop(table, *dg), pitch=default_loop(table, *pg),
+        depth=dataclasses.replace(default_loop(table, *dg), K_I=_f64(ki[0])),
+        pitch=dataclasses.replace(default_loop(table, *pg), K_I=_f64(ki[1])),
         delta_min=_f64(delta_min, (2,)), delta_max=_f64(delta_max, (2,)),
         rate_limit=_f64(rate_limit, (2,)), smoothing=_f64(smoothing),
         mode=mode, table=table, output_form=output_form,

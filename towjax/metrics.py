@@ -77,7 +77,10 @@ def smooth_max_abs(x: Array, w: Array, sharpness: float = 50.0) -> Array:
     times ``sharpness`` must be O(1e2) for a tight bound: scale x first)."""
     a = jnp.sqrt(x**2 + 1e-12)
     big = jnp.max(jnp.where(w > 0, a, -jnp.inf))
-    return big + jnp.log(jnp.sum(w * jnp.exp(sharpness * (a - big)))) / sharpness
+    # samples outside the window are masked in the exponent: a large one there would
+    # overflow exp to inf, and 0 * inf is NaN
+    z = jnp.where(w > 0, sharpness * (a - big), -jnp.inf)
+    return big + jnp.log(jnp.sum(w * jnp.exp(z))) / sharpness
 
 
 def control_effort(traj: Trajectory, t_from: float = 400.0, t_to: float | None = None) -> Array:
@@ -134,7 +137,8 @@ def metrics(traj: Trajectory, t_from: float = 400.0, limit: float | None = None,
         "pitch_rms_error_deg": jnp.degrees(jnp.sqrt(_wmean(pitch_error(traj)**2, w))),
         "top_tension_max_N": jnp.max(traj.top_tension),
         "newton_max_iterations": jnp.max(traj.newton_iterations),
-        "failed": (traj.status != 0) | ~traj.steady_ok,
+        # logical_not: a concrete run's steady_ok is a Python bool, and ~True is -2
+        "failed": (jnp.asarray(traj.status) != 0) | jnp.logical_not(traj.steady_ok),
     }
     if limit is not None:
         sw = _step_window(traj, t_from, None)

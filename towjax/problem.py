@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from towjax.checks import is_traced, time_grid
+from towjax.checks import must_trace, time_grid
 from towjax.errors import ConfigError
 from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
@@ -112,7 +112,7 @@ def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
     if not isinstance(problem, Problem):
         raise TypeError(f"solve takes a towjax.Problem, not {type(problem).__name__}")
     n_out, every = problem.grid
-    if is_traced(problem):
+    if must_trace(problem):
         return _solve_traced(problem, n_out, every, checkpoint)
     return _solve_concrete(problem, n_out, every, throw, progress)
 

@@ -23,7 +23,7 @@ import numpy as np
 from jax import Array, lax
 
 from towjax.cable import cable_residual
-from towjax.checks import is_traced
+from towjax.checks import must_trace
 from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError, TowjaxError
 from towjax.frames import cable_frame
 from towjax.schedules import as_schedule
@@ -227,7 +227,7 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
         OutOfWaterError: the body or cable above the surface, or the body below the
             seabed of a current that has one.
     """
-    traced = is_traced((system, inputs))
+    traced = must_trace((system, inputs))
     if not traced:
         validate_system(system)
         validate_inputs(system.terminal, inputs)

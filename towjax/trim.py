@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from towjax.checks import is_traced
+from towjax.checks import is_traced, must_trace
 from towjax.errors import ConfigError, ConvergenceError
 from towjax.solver import dense_root
 from towjax.steady import shoot, steady_state
@@ -114,7 +114,7 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
     tol = jnp.asarray([1e-5 if k == 0 else 1e-8 for k in select] if tol is None else tol,
                       dtype=float)
     p0 = jnp.asarray(p0, dtype=float)
-    if is_traced((p0, params, targets, tol)):
+    if must_trace((p0, params, targets, tol)):
         root, out = _root(make, select, 1 if passes is None else passes, max_iterations, p0,
                           params, targets, tol, TRACED_TOL_FRACTION)
         return root.x, out

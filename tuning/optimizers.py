@@ -414,7 +414,7 @@ def _two_loop(g, S, Y, rho, k, head, gamma):
 def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memory: int = 10,
           gtol: float = 1e-8, ftol: float = 0.0, xtol: float = 0.0,
           line_search: str = "wolfe", max_linesearch: int = 20,
-          progress: Progress | None = None) -> OptimizeResult:
+          progress: Progress | None = None, args: tuple = ()) -> OptimizeResult:
     """Minimise ``fun`` with L-BFGS (Nocedal & Wright 2006, Alg. 7.4/7.5).
 
     The search direction comes from the two-loop recursion over the last ``memory``
@@ -450,6 +450,10 @@ def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memor
         max_linesearch: maximum loss evaluations per line search, >= 1.
         progress: None or ``progress(iteration, loss, grad_norm)``, called on the host
             after every iteration, e.g. :data:`print_progress`.
+        args: extra arguments, ``fun(params, *args)``: data (arrays, PyTrees) held fixed
+            during the run and not differentiated. Calls that differ only in ``args``
+            reuse one compiled loop (e.g. the stages of a continuation in a
+            smoothing temperature).
 
     Returns:
         :class:`OptimizeResult`.
@@ -461,24 +465,27 @@ def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memor
         raise ValueError(f"line_search must be 'wolfe' or 'armijo', got {line_search!r}")
     for name, tol in (("gtol", gtol), ("ftol", ftol), ("xtol", xtol)):
         check_tol(name, tol)
-    return _lbfgs_jit(Static(fun), Static(progress), x0, gtol, ftol, xtol, maxiter=maxiter,
-                      memory=memory, line_search=line_search, max_linesearch=max_linesearch)
+    if not isinstance(args, tuple):
+        raise ValueError(f"args must be a tuple, got {type(args).__name__}")
+    return _lbfgs_jit(Static(fun), Static(progress), x0, gtol, ftol, xtol, args,
+                      maxiter=maxiter, memory=memory, line_search=line_search,
+                      max_linesearch=max_linesearch)
 
 
-def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, *, maxiter, memory, line_search,
-                max_linesearch):
+def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memory,
+                line_search, max_linesearch):
     fun, progress = fun_s.value, progress_s.value
     x, unravel = flatten(x0)
     n = x.size
     dtype = x.dtype
 
     def vg(xf):
-        return jax.value_and_grad(lambda v: scalar_loss(fun(unravel(v))))(xf)
+        return jax.value_and_grad(lambda v: scalar_loss(fun(unravel(v), *args)))(xf)
 
     search = _wolfe_search if line_search == "wolfe" else _armijo_search
     f0, g0 = vg(x)
     gn0 = jnp.linalg.norm(g0)
-    ok0 = all_finite(f0, g0)
+    ok0 = all_finite(f0, g0, gn0)  # a gradient whose norm overflows is not usable either
     reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
     report(progress, jnp.asarray(0), f0, gn0)
 
@@ -498,7 +505,9 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, *, maxiter, memory, lin
         k = jnp.where(descent, k, 0)  # bad direction: restart from steepest descent
 
         status, alpha, f_new, g_new, any_finite = search(vg, x, f, g, d, 1.0, max_linesearch)
-        ok = status != _LS_FAIL
+        gn_new = jnp.linalg.norm(g_new)
+        finite_g = jnp.isfinite(gn_new)
+        ok = (status != _LS_FAIL) & finite_g
         s = alpha * d
         x_new = x + s
         y = g_new - g
@@ -510,13 +519,12 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, *, maxiter, memory, lin
         head = jnp.where(good_pair, (head + 1) % memory, head)
         k = jnp.where(good_pair, jnp.minimum(k + 1, memory), k)
 
-        gn_new = jnp.linalg.norm(g_new)
         it = c["it"] + ok.astype(c["it"].dtype)
         f_tol = (ftol > 0) & (f - f_new <= ftol * jnp.maximum(
             jnp.maximum(jnp.abs(f), jnp.abs(f_new)), 1.0))
         x_tol = (xtol > 0) & (jnp.linalg.norm(s) <= xtol * (xtol + jnp.linalg.norm(x_new)))
         reason = jnp.where(
-            ~ok, jnp.where(any_finite, LINESEARCH, NONFINITE),
+            ~ok, jnp.where(any_finite & finite_g, LINESEARCH, NONFINITE),
             jnp.where(gn_new <= gtol, GTOL,
                       jnp.where(f_tol, FTOL, jnp.where(x_tol, XTOL, RUNNING))))
         hist = record(c["hist"], it, ok, f_new, gn_new, x_new)

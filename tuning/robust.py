@@ -1,7 +1,9 @@
 """Robust tuning: the smooth controller's gains for the expected (or CVaR) cost over currents.
 
-The six scaling gains of the smooth fuzzy controller (:data:`GAIN_PATHS`, tuned as
-log-gains) minimise a risk measure of the tracking cost
+The scaling gains of the smooth fuzzy controller
+(:func:`tuning.controller_tuning.gain_paths_for`: the six of :data:`GAIN_PATHS`, and the
+integral gains of a positional controller that has them; tuned as log-gains, the
+output gains within their bounds) minimise a risk measure of the tracking cost
 (:func:`tuning.controller_tuning.tracking_objective`: depth RMS, smooth max |pitch| and
 the deflection-limit penalty over the metrics window) over scenarios drawn from a
 :class:`~towjax.montecarlo.ScenarioDistribution` (by default the random currents of
@@ -21,7 +23,9 @@ devices with ``shard_map``, on a CPU one per core), and takes one Adam step
 held-out batch of ``n_heldout`` scenarios, drawn once with another key, is evaluated
 before and after (costs, metrics and depth series of the smooth controller) by a
 forward :func:`towjax.montecarlo.montecarlo` with the tracking cost as an extra
-measure (the same compiled program both times: the gains are leaves).
+measure (the same compiled program both times: the gains are leaves), and once more
+with the paper-exact controller (``exact=True``), whose statistics are the ones that
+count for the controller as built.
 
 Failed scenarios (no steady state, a failed step) are left out of the risk and
 counted. An iteration whose loss or gradient is not finite is skipped, and so is one
@@ -49,7 +53,13 @@ from towjax import montecarlo as mc
 from towjax.errors import ConfigError
 from towjax.status import OK
 from tuning import paths
-from tuning.controller_tuning import GAIN_PATHS, Targets, tracking_objective
+from tuning.controller_tuning import (
+    GainSpace,
+    Targets,
+    default_bounds,
+    gain_paths_for,
+    tracking_objective,
+)
 from tuning.optimizers import ProgressPrinter, adam_init, adam_update
 from tuning.scenario import Scenario
 
@@ -96,6 +106,9 @@ class RobustResult:
     heldout_after: mc.MonteCarloResult
     settings: dict
     wall_s: float
+    heldout_exact_before: mc.MonteCarloResult | None = None
+    heldout_exact_after: mc.MonteCarloResult | None = None
+    heldout_exact_baseline: mc.MonteCarloResult | None = None
 
 
 def is_outlier(grad_norm: float, earlier: Sequence[float], factor: float | None) -> bool:
@@ -107,33 +120,26 @@ def is_outlier(grad_norm: float, earlier: Sequence[float], factor: float | None)
     return grad_norm > factor * float(np.median(finite))
 
 
-def _to_u(x: dict) -> dict:
-    return {k: jnp.log(v) for k, v in x.items()}
-
-
-def _from_u(u: dict) -> dict:
-    return {k: jnp.exp(v) for k, v in u.items()}
-
-
 def _member(u, theta, key, system, loop, inputs, distribution, options, scheme, *,
-            spec: mc.RunSpec, targets: Targets):
-    loop = dataclasses.replace(loop, params=paths.assign(loop.params, _from_u(u)))
+            spec: mc.RunSpec, targets: Targets, space: GainSpace):
+    loop = dataclasses.replace(loop, params=paths.assign(loop.params, space.from_u(u)))
     spec = dataclasses.replace(spec, extra=TrackingCost(targets, spec.t_from))
     meas, _ = mc.run_scenario(system, loop, inputs, distribution, theta, key, spec,
                               options=options, scheme=scheme, checkpoint=True)
     return meas
 
 
-@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha", "mesh"))
+@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha", "mesh", "space"))
 def _step(u, thetas, keys, system, loop, inputs, distribution, options, scheme, *,
-          spec: mc.RunSpec, targets: Targets, risk: str, alpha: float, mesh: Mesh | None):
+          spec: mc.RunSpec, targets: Targets, risk: str, alpha: float, mesh: Mesh | None,
+          space: GainSpace):
     """(risk, per-scenario measures) of a batch and the gradient of the risk in ``u``.
 
     With a ``mesh``, the batch is split over its devices (``shard_map``; the gains are
     replicated, so reverse mode sums their cotangents over the devices)."""
     member = partial(_member, system=system, loop=loop, inputs=inputs,
                      distribution=distribution, options=options, scheme=scheme, spec=spec,
-                     targets=targets)
+                     targets=targets, space=space)
 
     def batch(u, thetas, keys):
         return jax.vmap(partial(member, u), axis_name=mc.BATCH_AXIS)(thetas, keys)
@@ -151,7 +157,8 @@ def _step(u, thetas, keys, system, loop, inputs, distribution, options, scheme, 
 
 
 def _training_step(smooth: Scenario, distribution: mc.ScenarioDistribution, spec: mc.RunSpec,
-                   targets: Targets, risk: str, alpha: float, n_train: int, devices: list):
+                   targets: Targets, risk: str, alpha: float, n_train: int, devices: list,
+                   space: GainSpace):
     """``(step, n_devices)``: ``step(u, thetas, keys) -> ((risk, measures), grad)`` of a
     training batch of ``n_train`` scenarios, split over the largest number of
     ``devices`` that divides ``n_train``."""
@@ -165,7 +172,7 @@ def _training_step(smooth: Scenario, distribution: mc.ScenarioDistribution, spec
 
     def step(u, thetas, keys):
         return _step(u, thetas, keys, *pytrees, spec=spec, targets=targets, risk=risk,
-                     alpha=alpha, mesh=mesh)
+                     alpha=alpha, mesh=mesh, space=space)
 
     return step, n_dev
 
@@ -185,10 +192,11 @@ class TrackingCost:
 def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | None = None,
                 n_train: int = 8, n_heldout: int = 32, iterations: int = 15,
                 learning_rate: float = 0.05, risk: str = "mean", alpha: float = 0.9,
-                targets: Targets | None = None, gain_paths: Sequence[str] = GAIN_PATHS,
+                targets: Targets | None = None, gain_paths: Sequence[str] | None = None,
                 seed: int = 0, steady_passes: int = 1, resample: bool = True,
                 heldout_chunk: int = 32, devices: Sequence | None = None,
-                outlier_factor: float | None = 1e3, progress: bool = True) -> RobustResult:
+                outlier_factor: float | None = 1e3, bounds: dict | None = None,
+                exact: bool = True, baseline=None, progress: bool = True) -> RobustResult:
     """Tune the smooth controller's gains on random scenarios (see the module docstring).
 
     Args:
@@ -212,6 +220,13 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
             tests and diagnosis).
         outlier_factor: skip an iteration whose gradient norm exceeds this times the
             median of the earlier ones (None: only non-finite ones are skipped).
+        bounds: ``{path: (lo, hi)}`` of bounded gains
+            (:func:`tuning.controller_tuning.default_bounds` when None: the positional
+            form's output gains); ``{}`` for none.
+        exact: also evaluate the held-out set with the paper-exact controller (mode
+            ``"exact"``, same gains) before and after.
+        baseline: controller parameters (e.g. the paper's preset controller) to evaluate
+            on the same held-out set in exact mode, the reference of the comparison.
         progress: a status line per iteration on stderr.
     """
     for name, v, low in (("n_train", n_train, 1), ("n_heldout", n_heldout, 1),
@@ -232,7 +247,11 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
     distribution = mc.default_distribution() if distribution is None else distribution
     targets = Targets() if targets is None else targets
     smooth = scenario.with_controller_mode("smooth")
-    x0 = paths.select(smooth.loop.params, gain_paths)
+    gain_paths = (gain_paths_for(smooth.loop.params) if gain_paths is None
+                  else tuple(gain_paths))
+    space = GainSpace.from_dict(default_bounds(smooth.loop.params) if bounds is None
+                                else bounds)
+    x0 = space.start(paths.select(smooth.loop.params, gain_paths))
     spec = mc.RunSpec(dt=smooth.dt, t_end=smooth.t_end, output_interval=smooth.output_interval,
                       t_from=smooth.t_from, steady_passes=steady_passes)
     inputs = smooth.inputs
@@ -240,12 +259,15 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         inputs = jnp.asarray(inputs, dtype=float)
     devices = list(jax.local_devices() if devices is None else devices)
     step, n_dev = _training_step(smooth, distribution, spec, targets, risk, alpha, n_train,
-                                 devices)
+                                 devices, space)
     k_train, k_held = jax.random.split(jax.random.PRNGKey(seed))
 
-    def heldout(u):  # a forward Monte Carlo of the fixed held-out scenarios
-        loop = dataclasses.replace(smooth.loop,
-                                   params=paths.assign(smooth.loop.params, _from_u(u)))
+    def gains(u, mode="smooth"):
+        return dataclasses.replace(paths.assign(smooth.loop.params, space.from_u(u)),
+                                   mode=mode)
+
+    def heldout(params):  # a forward Monte Carlo of the fixed held-out scenarios
+        loop = dataclasses.replace(smooth.loop, params=params)
         return mc.montecarlo(smooth.system, loop, inputs, n=n_heldout, key=k_held,
                              distribution=distribution, dt=spec.dt, t_end=spec.t_end,
                              output_interval=spec.output_interval, t_from=spec.t_from,
@@ -255,8 +277,8 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
                              progress=progress)
 
     t0 = time.perf_counter()
-    u = _to_u(x0)
-    heldout_before = heldout(u)
+    u = space.to_u(x0)
+    heldout_before = heldout(gains(u))
     state = adam_init(u)
     losses, gnorms, skipped = [], [], 0
     printer = ProgressPrinter() if progress else None
@@ -278,19 +300,27 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         u, state = adam_update(g, state, u, learning_rate=learning_rate)
     if printer is not None and iterations:
         printer.finish(iterations - 1, losses[-1], gnorms[-1])
-    heldout_after = heldout(u)
+    heldout_after = heldout(gains(u))
+    exact_before = exact_after = exact_baseline = None
+    if exact:
+        exact_before = heldout(gains(space.to_u(x0), "exact"))
+        exact_after = heldout(gains(u, "exact"))
+    if baseline is not None:
+        exact_baseline = heldout(dataclasses.replace(baseline, mode="exact"))
     settings = dict(n_train=n_train, n_heldout=n_heldout, iterations=iterations, resample=resample,
                     learning_rate=learning_rate, risk=risk, alpha=alpha, seed=seed,
                     gain_paths=list(gain_paths), targets=dataclasses.asdict(targets),
+                    bounds={k: [lo, hi] for k, lo, hi in space.bounds},
                     t_end_s=smooth.t_end, metrics_from_s=smooth.t_from,
                     training_devices=n_dev, outlier_factor=outlier_factor,
                     n_segments=smooth.system.cable.n_segments)
     return RobustResult(before={k: float(v) for k, v in x0.items()},
-                        after={k: float(v) for k, v in _from_u(u).items()},
+                        after={k: float(v) for k, v in space.from_u(u).items()},
                         loss_history=np.asarray(losses), grad_norm_history=np.asarray(gnorms),
                         skipped=skipped, heldout_before=heldout_before,
                         heldout_after=heldout_after, settings=settings,
-                        wall_s=time.perf_counter() - t0)
+                        wall_s=time.perf_counter() - t0, heldout_exact_before=exact_before,
+                        heldout_exact_after=exact_after, heldout_exact_baseline=exact_baseline)
 
 
 def heldout_statistics(res: mc.MonteCarloResult, alpha: float = 0.9) -> dict:

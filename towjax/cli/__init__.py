@@ -53,6 +53,7 @@ bem, calibrate); :mod:`towjax.cli.common` holds what they share.
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 import towjax
@@ -89,7 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return _run_command(args)
+        with warnings.catch_warnings():  # a library warning: one line "towjax: warning: ..."
+            warnings.showwarning = _show_warning
+            return _run_command(args)
     except (ConfigError, FileNotFoundError) as exc:
         error(exc)
         return 2
@@ -99,6 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         sys.stderr.write(f"\n{PROG}: interrupted" + (f" ({exc})" if str(exc) else "") + "\n")
         return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    del category, filename, lineno, line
+    (file or sys.stderr).write(f"{PROG}: warning: {message}\n")
 
 
 def controller_surface_main(argv: Sequence[str] | None = None) -> int:

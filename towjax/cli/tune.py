@@ -31,7 +31,7 @@ from towjax.config import config_from_dict, distribution_for_config, dump_toml, 
 from towjax.errors import ConfigError
 from towjax.files import write_csv, write_json
 from towjax.plotting import plot_metric_histograms, pyplot, save_figure
-from tuning.codesign import codesign, designed
+from tuning.codesign import Requirement, codesign, designed, smaller_wing_check
 from tuning.controller_tuning import apply_gains, gains_for_config, tune_controller
 from tuning.iterations import MAXITER, REASONS
 from tuning.robust import REPORTED, comparison_table, heldout_statistics, robust_tune
@@ -82,7 +82,16 @@ def cmd_tune(args) -> int:
     out = output_dir(args.out)
     cfg = config_from_dict(data, source=args.config)
     if args.robust:
-        return write_robust(cfg, out, n_train=args.n_train, n_heldout=args.n_heldout,
+        baseline = None
+        if args.baseline is not None:
+            base = config_from_dict(config_data(args.baseline, args.segments, args.t_end),
+                                    source=args.baseline)
+            if base.loop is None or not hasattr(base.loop.params, "depth"):
+                raise ConfigError("--baseline", args.baseline, "must have a fuzzy "
+                                  "[controller]")
+            baseline = base.loop.params
+        return write_robust(cfg, out, data=data, baseline=baseline, n_train=args.n_train,
+                              n_heldout=args.n_heldout,
                               iterations=args.maxiter or 12, risk=args.risk,
                               alpha=args.alpha, seed=args.seed,
                               progress=not args.no_progress)
@@ -114,20 +123,22 @@ def cmd_tune(args) -> int:
     tuned: dict[str, Any] = copy.deepcopy(data)
     if args.demo == "controller":
         info("tuning the smooth controller's gains (L-BFGS, gradients through whole runs)")
-        tr = tune_controller(scenario, maxiter=args.maxiter or 15,
+        tr = tune_controller(scenario, maxiter=args.maxiter or 15, smoothing=args.smoothing,
+                             bounds={} if args.no_bounds else None,
                              progress=not args.no_progress)
         params1 = apply_gains(exact.loop.params, tr.after)
         final = exact
         extra = {"gains_before": gains_for_config(tr.before),
                  "gains_after": gains_for_config(tr.after), "tune_wall_s": tr.wall_s,
-                 "iterations": int(tr.result.history.n_iterations),
-                 "optimizer_message": tr.result.message,
+                 "iterations": tr.iterations, "smoothing_stages": list(tr.smoothing),
+                 "bounds": tr.bounds, "optimizer_message": tr.result.message,
                  "stop_reason": tr.result.message, "skipped_iterations": 0}
         tuned.setdefault("controller", {}).update(gains_for_config(tr.after))
         hist = tr.loss_history
     else:  # codesign
         info("co-design of gains and main wing (L-BFGS; trim solved inside the objective)")
-        cd = codesign(scenario, maxiter=args.maxiter or 20, progress=not args.no_progress)
+        cd = codesign(scenario, maxiter=args.maxiter or 20,
+                      bounds={} if args.no_bounds else None, progress=not args.no_progress)
         final = designed(exact, cd.after)
         params1 = final.loop.params
         gains = {k[5:]: v for k, v in cd.after.items() if k.startswith("gain:")}
@@ -146,6 +157,12 @@ def cmd_tune(args) -> int:
         hist = cd.loss_history
     info("after: paper-exact run with the tuned values")
     res1, cmd1, after = final.evaluate(params=params1, progress=not args.no_progress)
+    if args.demo == "codesign":  # is the requirement active? a 5 % smaller wing, re-tuned
+        info("check: the main wing 5 % smaller, re-trimmed and re-tuned (paper-exact run)")
+        extra["smaller_wing_check"] = smaller_wing_check(
+            scenario, cd.after, factor=0.95, maxiter=args.maxiter or 15,
+            progress=not args.no_progress)
+        extra["requirement_met_after"] = Requirement().met(after)
     if args.demo == "controller":  # the tuned (smooth) controller itself, before and after
         smooth = scenario.with_controller_mode("smooth")
         extra["before_smooth"] = smooth.evaluate(progress=False)[2]
@@ -173,7 +190,7 @@ def cmd_tune(args) -> int:
 def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32,
                    iterations: int = 15, *, risk: str = "mean", alpha: float = 0.9,
                    learning_rate: float = 0.05, seed: int = 0, max_current_speed: float = 0.5,
-                   progress: bool = True) -> int:
+                   data: dict | None = None, baseline=None, progress: bool = True) -> int:
     """``towjax tune --robust``: :func:`tuning.robust.robust_tune` with file outputs; 0.
 
     ``cfg_or_scenario``: a :class:`~towjax.config.RunConfig` with a fuzzy ``[controller]``
@@ -181,8 +198,11 @@ def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32
     :func:`towjax.config.distribution_for_config`) or a
     :class:`~tuning.scenario.Scenario` (the default distribution). Writes to ``out_dir``:
     ``summary.json`` (``before``/``after``: held-out statistics of every metric and of the
-    tracking cost; gains before/after, also in the config's units; the training
-    history; settings), ``heldout_before.csv``/``heldout_after.csv`` (one row per
+    tracking cost with the smooth controller tuned on, ``before_exact``/``after_exact``
+    the same with the paper-exact controller; gains before/after, also in the config's
+    units; the training history; settings), ``tuned.toml`` (with ``data``, the
+    configuration's dictionary: it with the tuned gains),
+    ``heldout_before.csv``/``heldout_after.csv`` and ``heldout_exact_*.csv`` (one row per
     held-out scenario), ``loss_history.png`` and ``heldout_histograms.png``; prints the
     comparison table on stdout.
     """
@@ -201,12 +221,18 @@ def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32
     res = robust_tune(scenario, distribution=distribution, n_train=n_train,
                       n_heldout=n_heldout, iterations=iterations, learning_rate=learning_rate,
                       risk=risk, alpha=alpha, seed=seed, steady_passes=passes,
-                      progress=progress)
+                      baseline=baseline, progress=progress)
     before = heldout_statistics(res.heldout_before, alpha)
     after = heldout_statistics(res.heldout_after, alpha)
+    before_x = heldout_statistics(res.heldout_exact_before, alpha)
+    after_x = heldout_statistics(res.heldout_exact_after, alpha)
+    base_x = (heldout_statistics(res.heldout_exact_baseline, alpha)
+              if res.heldout_exact_baseline is not None else None)
     out = output_dir(out_dir)
     summary = {"method": "robust", "distribution": what, "settings": res.settings,
-               "before": before, "after": after,
+               "before": before, "after": after, "before_exact": before_x,
+               "after_exact": after_x, "baseline_exact": base_x,
+               "output_form": scenario.loop.params.output_form,
                "gains_before": gains_for_config(res.before),
                "gains_after": gains_for_config(res.after),
                "gains_before_raw": res.before, "gains_after_raw": res.after,
@@ -214,8 +240,17 @@ def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32
                "stop_reason": REASONS[MAXITER], "skipped_iterations": res.skipped,
                "wall_s": res.wall_s}
     write_json(out / "summary.json", summary)
+    if data is not None:  # the configuration with the tuned gains
+        tuned = copy.deepcopy(data)
+        tuned.setdefault("controller", {}).update(gains_for_config(res.after))
+        (out / "tuned.toml").write_text("# towjax tune --robust\n" + dump_toml(tuned))
     write_csv(out / "heldout_before.csv", mc.to_columns(res.heldout_before))
     write_csv(out / "heldout_after.csv", mc.to_columns(res.heldout_after))
+    write_csv(out / "heldout_exact_before.csv", mc.to_columns(res.heldout_exact_before))
+    write_csv(out / "heldout_exact_after.csv", mc.to_columns(res.heldout_exact_after))
+    if res.heldout_exact_baseline is not None:
+        write_csv(out / "heldout_exact_baseline.csv",
+                  mc.to_columns(res.heldout_exact_baseline))
     fig, ax = pyplot().subplots(figsize=(6, 3.6), layout="constrained")
     ax.plot(np.arange(len(res.loss_history)), res.loss_history, "o-", ms=3)
     ax.set_xlabel("iteration (fresh batch each)")
@@ -229,7 +264,13 @@ def write_robust(cfg_or_scenario, out_dir, n_train: int = 8, n_heldout: int = 32
                                  title=f"held-out scenarios ({n_heldout})", bins=20)
     save_figure(fig, out / "heldout_histograms.png", close=True)
     print(f"Robust tuning, held-out statistics ({n_heldout} scenarios) -> {out}")
+    print("smooth controller (tuned on):")
     print(comparison_table(before, after))
+    print("paper-exact controller, same gains:")
+    print(comparison_table(before_x, after_x))
+    if base_x is not None:
+        print("paper-exact: the baseline (--baseline) against the tuned controller:")
+        print(comparison_table(base_x, after_x))
     return 0
 
 
@@ -253,7 +294,18 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="--robust: fresh scenarios per iteration (8)")
     p.add_argument("--n-heldout", type=int, default=32,
                    help="--robust: fixed held-out scenarios (32)")
+    p.add_argument("--baseline", metavar="CONFIG.toml",
+                   help="--robust: a configuration whose (fuzzy) controller is also "
+                        "evaluated on the held-out set, exact mode (e.g. "
+                        "examples/paper.toml: the paper's controller)")
     p.add_argument("--seed", type=int, default=0, help="--robust, --demo sysid: random seed (0)")
+    p.add_argument("--smoothing", type=float, nargs="+", metavar="T",
+                   help="controller demo: a continuation in the smooth controller's "
+                        "temperature, grades (e.g. 0.2 0.05: one L-BFGS run per value; "
+                        "default: the configured temperature only)")
+    p.add_argument("--no-bounds", action="store_true",
+                   help="tune the gains K_E and K_U without their default bounds "
+                        "(tuning.controller_tuning.GAIN_BOUNDS)")
     p.add_argument("--segments", type=int, help="override cable.n_segments")
     p.add_argument("--t-end", type=float, help="override simulation.t_end, s")
     p.add_argument("--no-progress", action="store_true", help="no progress output")

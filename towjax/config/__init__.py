@@ -76,6 +76,8 @@ Sections and keys::
                          depth_gains = [K_E 1/m, K_D s/m, K_U deg/grade],
                          pitch_gains = [K_E grades/deg, K_D grades/(deg/s), K_U deg/grade],
                          (K_U in deg/s per grade for the incremental form),
+                         integral_gains = [K_I deg/(m s), K_I deg/(deg s)] (positional
+                         form: delta -= K_I int E dt; default [0, 0]),
                          smoothing (grades, smooth mode)
                   pid:   depth = [kp deg/m, ki deg/(m s), kd deg/(m/s)],
                          pitch = [kp, ki, kd] (deg per deg: rad/rad, 1/s, s)

@@ -64,7 +64,7 @@ SIMULATION_KEYS = ("dt", "t_end", "output_interval", "scheme", "rho_inf", "newto
 OUTPUT_KEYS = ("directory", "plots", "snapshot_times")
 CONTROLLER_COMMON = ("type", "start_s", "delta_limit_deg", "rate_limit_deg_s")
 FUZZY_KEYS = (*CONTROLLER_COMMON, "mode", "table", "output_form", "depth_gains",
-               "pitch_gains", "smoothing")
+               "pitch_gains", "integral_gains", "smoothing")
 PID_KEYS = (*CONTROLLER_COMMON, "depth", "pitch")
 SINE_KEYS = ("type", "h0", "amplitude_m", "period_s", "start_s", "pitch_deg")
 SCHEDULE_KEYS = ("type", "points", "interpolation")

@@ -596,9 +596,18 @@ def _loop(data: Mapping[str, Any], terminal: Any) -> Any:
         smoothing = sec.number("smoothing", ctl.DEFAULT_SMOOTHING, minimum=0.0, strict=True)
         depth_gains, pitch_gains = ctl.gains_from_config_units((dKE, dKD, dKU),
                                                                (pKE, pKD, pKU))
+        ki = sec.vector("integral_gains", [0.0, 0.0], length=2)
+        for i, v in enumerate(ki):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"{sec.field('integral_gains')}[{i}]", v, "must be a finite "
+                                  "gain >= 0 (depth deg/(m s), pitch deg/(deg s))")
+        if form != "positional" and any(v > 0 for v in ki):
+            raise ConfigError(sec.field("integral_gains"), ki, 'must be [0, 0] with '
+                              'output_form = "incremental" (it integrates already)')
         params = ctl.fuzzy_params(
             mode=mode, table=rule_table, output_form=form, depth_gains=depth_gains,
-            pitch_gains=pitch_gains, smoothing=smoothing, **limits)
+            pitch_gains=pitch_gains, smoothing=smoothing,
+            integral_gains=ctl.integral_gains_from_config_units(ki), **limits)
     else:
         g = presets.PAPER_PID_GAINS
         default_depth = tuple(g[k][0] for k in ("kp_deg", "ki_deg", "kd_deg"))
