@@ -18,7 +18,7 @@ over t >= 400 s), both forward runs only:
   paper-exact controller: percentiles of the depth RMS error and of max |pitch|.
 
     python benchmarks/controller_forms.py [--segments 20] [--n 16] [--only chatter|currents]
-        [--config NAME=PATH ...] [--json PATH]
+        [--config NAME=PATH ...] [--max-current-speed 0.5] [--seed 1] [--json PATH]
 
 Prints the tables and writes ``benchmarks/results/controller_forms.json`` (or ``--json``).
 """
@@ -86,17 +86,20 @@ def chatter(segments: int) -> list[dict]:
     return rows
 
 
-def currents(segments: int, n: int, configs: dict[str, Path], seed: int = 1) -> list[dict]:
+def currents(segments: int, n: int, configs: dict[str, Path], seed: int = 1,
+             max_current_speed: float = 0.5) -> list[dict]:
     from towjax import montecarlo as mc
-    from towjax.config import config_from_dict, read_toml
+    from towjax.config import config_from_dict, distribution_for_config, read_toml
 
     rows = []
     for name, path in configs.items():
         data = read_toml(path)
         data.setdefault("cable", {})["n_segments"] = segments
         cfg = config_from_dict(data, source=str(path))
+        dist, passes, _ = distribution_for_config(cfg, max_current_speed=max_current_speed)
         t0 = time.perf_counter()
         res = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=n, key=seed, dt=cfg.dt,
+                            distribution=dist, steady_passes=passes,
                             t_end=cfg.t_end, output_interval=cfg.output_interval,
                             t_from=400.0, chunk=n)
         m = res.metrics
@@ -117,6 +120,9 @@ def main() -> None:
     ap.add_argument("--segments", type=int, default=20)
     ap.add_argument("--n", type=int, default=16, help="random currents (currents study)")
     ap.add_argument("--only", choices=("chatter", "currents"))
+    ap.add_argument("--max-current-speed", type=float, default=0.5, metavar="V",
+                    help="currents study: upper bound of the mean current speed, m/s")
+    ap.add_argument("--seed", type=int, default=1, help="currents study: the key")
     ap.add_argument("--config", action="append", default=[], metavar="NAME=PATH",
                     help="a configuration for the currents study (repeatable; default: "
                          "the paper's positional and the incremental example)")
@@ -128,7 +134,8 @@ def main() -> None:
         configs = dict(c.split("=", 1) for c in args.config)
         configs = {k: Path(v) for k, v in configs.items()}
     t0 = time.perf_counter()
-    result: dict = dict(settings=dict(segments=args.segments, n=args.n,
+    result: dict = dict(settings=dict(segments=args.segments, n=args.n, seed=args.seed,
+                                      max_current_speed=args.max_current_speed,
                                       configs={k: str(v) for k, v in configs.items()}),
                         machine=platform.platform())
     if args.only in (None, "chatter"):
@@ -140,7 +147,8 @@ def main() -> None:
                   f"{r['pitch_max_deg']:11.3f} {r['main_rate_rms_deg_s']:9.3f} "
                   f"{r['tail_rate_rms_deg_s']:9.3f}")
     if args.only in (None, "currents"):
-        result["currents"] = currents(args.segments, args.n, configs)
+        result["currents"] = currents(args.segments, args.n, configs, args.seed,
+                                      args.max_current_speed)
         print(f"{'configuration':24s} {'depth RMS p50':>13s} {'p95':>7s} {'max':>7s} "
               f"{'max|pitch| p95':>14s} {'failed':>6s}")
         for r in result["currents"]:

@@ -84,29 +84,35 @@ def test_integral_action_removes_the_steady_error_of_a_current():
     positional fuzzy controller (smooth mode, so no quantisation dead band) settles on
     the deflections of the trim solver (an independent Newton solve of the steady
     equations, towjax.trim) at the commanded depth and pitch; without it a steady
-    depth error remains, of the size K_U z(K_E E) = (trim change) requires."""
+    depth error remains, where the fuzzy law's output K_U z(K_E E, 0) equals the
+    deflection change the trim solver needs at the depth reached."""
     import dataclasses
 
+    from towjax import controller as ctl
     from towjax.currents import UniformCurrent
     from towjax.trim import trim
 
-    system = dataclasses.replace(presets.paper(8), current=UniformCurrent(
+    system = dataclasses.replace(presets.paper(12), current=UniformCurrent(
         velocity_xyz=jnp.array([0.2, 0.0, 0.0])))
-    d0 = presets.paper_deflections()
+    d0 = jnp.asarray(presets.paper_deflections())
     depth = 253.6
     expected, _ = trim(system, depth, 0.0, guess=d0)
     cmd = tj.Schedule(times=jnp.array([0.0, 1.0]), values=jnp.array([[depth, 0.0]] * 2))
 
     def final(integral_gains):
         params = presets.paper_controller(mode="smooth", integral_gains=integral_gains)
-        loop = ControlLoop(params, cmd, 0.0)
         r = tj.solve(tj.Problem(system, dt=0.1, t_end=600.0, output_interval=10.0,
-                                inputs=d0, loop=loop))
-        return r.depth[-1], r.deflections[-1], r
+                                inputs=d0, loop=ControlLoop(params, cmd, 0.0)))
+        return params, r
 
-    depth_pi, delta_pi, r = final((0.004, 0.01))
-    assert abs(depth_pi - depth) < 0.01, r.depth
-    np.testing.assert_allclose(delta_pi, expected, atol=2e-4)  # rad
-    depth_p, delta_p, _ = final((0.0, 0.0))
-    assert abs(depth_p - depth) > 0.2  # the positional form alone: a steady error
-    assert abs(delta_p[0] - expected[0]) < 2e-3  # ... at about the same deflection
+    _, r = final((0.004, 0.01))
+    assert abs(r.depth[-1] - depth) < 0.01, r.depth
+    np.testing.assert_allclose(r.deflections[-1], expected, atol=2e-4)  # rad
+    params, r = final((0.0, 0.0))
+    error = depth - r.depth[-1]
+    assert abs(error) > 0.1  # the positional form alone: a steady depth error
+    z = ctl.fuzzy_z(params.depth, params.depth.K_E * error, 0.0, "smooth", params.smoothing)
+    law = float(d0[0] + params.depth.K_U * z)
+    assert float(r.deflections[-1, 0]) == pytest.approx(law, abs=1e-4)
+    held, _ = trim(system, float(r.depth[-1]), float(r.pitch[-1]), guess=d0)
+    assert float(r.deflections[-1, 0]) == pytest.approx(float(held[0]), abs=2e-4)

@@ -90,7 +90,8 @@ def cmd_tune(args) -> int:
                 raise ConfigError("--baseline", args.baseline, "must have a fuzzy "
                                   "[controller]")
             baseline = base.loop.params
-        return write_robust(cfg, out, data=data, baseline=baseline, n_train=args.n_train,
+        return write_robust(cfg, out, data=data, baseline=baseline,
+                            max_current_speed=args.max_current_speed, n_train=args.n_train,
                               n_heldout=args.n_heldout,
                               iterations=args.maxiter or 12, risk=args.risk,
                               alpha=args.alpha, seed=args.seed,
@@ -298,6 +299,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="--robust: a configuration whose (fuzzy) controller is also "
                         "evaluated on the held-out set, exact mode (e.g. "
                         "examples/paper.toml: the paper's controller)")
+    p.add_argument("--max-current-speed", type=float, default=0.5, metavar="V",
+                   help="--robust: upper bound of the random mean current speed, m/s "
+                        "(default 0.5, as for towjax montecarlo)")
     p.add_argument("--seed", type=int, default=0, help="--robust, --demo sysid: random seed (0)")
     p.add_argument("--smoothing", type=float, nargs="+", metavar="T",
                    help="controller demo: a continuation in the smooth controller's "
