@@ -358,7 +358,8 @@ def test_cli_run_summary(run_dir):
                 "config", "steady"):
         assert key in s
     assert s["n_steps"] == 300 and s["n_segments"] == 20 and s["status"] == 0
-    assert s["compile_s"] > 0.0 and s["run_s"] > 0.0
+    # compile_s is 0 when an earlier test of the same process compiled the program
+    assert s["compile_s"] >= 0.0 and s["run_s"] > 0.0
     assert s["config"].endswith("small.toml")
     for key in ("depth_m", "layback_m", "top_tension_N", "bottom_tension_N"):
         assert key in s["steady"]

@@ -38,6 +38,12 @@ def test_outlier_gradients_are_recognised():
     assert not robust.is_outlier(3.8e41, history, None)  # the rule switched off
     assert not robust.is_outlier(1e9, [], 1e3)  # nothing to compare with yet
     assert robust.is_outlier(5e6, [float("nan"), 2e3], 1e3)  # non-finite norms ignored
+    # robust_tune compares norms relative to the risk: a hard batch (risk 956, |g| 1.2e4
+    # after risks 2.5-13 with norms 3-34) is a large but good gradient
+    risks, norms = [2.53, 12.85, 3.36, 956.0], [2.9, 34.0, 5.6, 1.2e4]
+    rel = [g / f for f, g in zip(risks, norms, strict=True)]
+    assert robust.is_outlier(norms[-1], norms[:-1], 1e3)  # in absolute terms it would be
+    assert not robust.is_outlier(rel[-1], rel[:-1], 1e3)
     from towjax.errors import ConfigError
 
     for bad in (0.5, float("inf"), "big"):

@@ -29,12 +29,16 @@ count for the controller as built.
 
 Failed scenarios (no steady state, a failed step) are left out of the risk and
 counted. An iteration whose loss or gradient is not finite is skipped, and so is one
-whose gradient norm exceeds ``outlier_factor`` times the median of the norms seen
-before it: over a long closed-loop run the sharply smoothed controller can be
-near chatter for one scenario of a batch, whose gradient then explodes (measured on
-the paper scenario at 1500 s: |g| of 1e23 to 1e50 in three of twelve iterations,
-against 1e2 to 3e4 otherwise). Such a gradient carries no descent direction, and one
-Adam step with it would inflate Adam's second moment and freeze the later steps.
+whose relative gradient norm |g| / risk exceeds ``outlier_factor`` times the median of
+the relative norms seen before it: over a long closed-loop run a sharply smoothed
+controller near chatter in one scenario of a batch gives an exploding gradient
+(measured on the paper scenario at 1500 s before the gains were bounded: |g| of 1e23
+to 1e50 in three of twelve iterations, against 1e2 to 3e4 otherwise), which carries no
+descent direction, and one Adam step with it would inflate Adam's second moment and
+freeze the later steps. The norm is taken relative to the risk because a batch that
+draws a hard current has a large risk and a gradient large in proportion, which is a
+good direction (measured: risk 956 and |g| 1.2e4 after risks of 2.5-13 and norms of
+3-34, a relative norm of 13 against 0.9-2.6), not an explosion.
 """
 
 import dataclasses
@@ -218,8 +222,9 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         resample: fresh scenarios every iteration (the method); False: the batch of
             iteration 0 throughout (deterministic descent on one sample average, for
             tests and diagnosis).
-        outlier_factor: skip an iteration whose gradient norm exceeds this times the
-            median of the earlier ones (None: only non-finite ones are skipped).
+        outlier_factor: skip an iteration whose relative gradient norm (|g| / risk)
+            exceeds this times the median of the earlier ones (None: only non-finite
+            ones are skipped).
         bounds: ``{path: (lo, hi)}`` of bounded gains
             (:func:`tuning.controller_tuning.default_bounds` when None: the positional
             form's output gains); ``{}`` for none.
@@ -293,8 +298,9 @@ def robust_tune(scenario: Scenario, *, distribution: mc.ScenarioDistribution | N
         gnorms.append(gnorm)
         if printer is not None:
             printer(it, loss, gnorm)
+        relative = [g / max(abs(f), 1e-300) for f, g in zip(losses, gnorms, strict=True)]
         if not (math.isfinite(loss) and math.isfinite(gnorm)) or is_outlier(
-                gnorm, gnorms[:-1], outlier_factor):
+                relative[-1], relative[:-1], outlier_factor):
             skipped += 1
             continue
         u, state = adam_update(g, state, u, learning_rate=learning_rate)
