@@ -153,7 +153,7 @@ def test_training_batch_split_over_devices_gives_the_same_gradient():
 
     from towjax import montecarlo as mc
     from tuning import paths
-    from tuning.controller_tuning import GAIN_PATHS, Targets
+    from tuning.controller_tuning import GAIN_PATHS, GainSpace, Targets
 
     if len(jax.devices()) < 2:
         pytest.skip("needs two devices (towjax makes one per core; TOWJAX_CPU_DEVICES=2)")
@@ -167,7 +167,7 @@ def test_training_batch_split_over_devices_gives_the_same_gradient():
     out = {}
     for n in (1, 2):
         step, n_dev = robust._training_step(sc, dist, spec, Targets(), "cvar", 0.75, 4,
-                                            jax.devices()[:n])
+                                            jax.devices()[:n], GainSpace())  # u = log
         assert n_dev == n
         (loss, meas), grad = step(u, thetas, jnp.asarray(keys))
         out[n] = (float(loss), {k: float(v) for k, v in grad.items()},
