@@ -144,6 +144,20 @@ class AbstractController(abc.ABC):
         """ConfigError naming the first invalid parameter (``controller.<key>``); call
         it on concrete parameters at a Python entry point."""
 
+    def integrate(self, base: Array, k_i: Array, state: ControllerState, error: Array,
+                  dt: Array) -> tuple[Array, Array]:
+        """``(base - k_i int E dt, new integral)`` with conditional integration (the
+        anti-windup of every controller with integral action): the integral is frozen
+        while the output would be beyond a deflection limit in the direction the
+        integral term pushes."""
+        new_integral = state.integral + error * dt
+        raw = base - k_i * new_integral
+        pushes = -k_i * error
+        saturated = ((raw > self.delta_max) & (pushes > 0)) | (
+            (raw < self.delta_min) & (pushes < 0))
+        integral = jnp.where(saturated, state.integral, new_integral)
+        return base - k_i * integral, integral
+
     def limit(self, delta: Array, prev: Array, dt: Array) -> Array:
         """Deflection limit, then rate limit: with prev inside the limits the result
         lies between prev and the limited target, so both limits hold (also for soft
@@ -244,14 +258,8 @@ class FuzzyParams(AbstractController):
         z = jax.vmap(lambda lp, e, de: fuzzy_z(lp, lp.K_E * e, lp.K_D * de, self.mode,
                                                self.smoothing))(loops, error, d_error)
         if self.output_form == "positional":
-            fuzzy = state.delta_trim + loops.K_U * z
-            new_integral = state.integral + error * dt
-            raw = fuzzy - loops.K_I * new_integral
-            pushes = -loops.K_I * error
-            saturated = ((raw > self.delta_max) & (pushes > 0)) | (
-                (raw < self.delta_min) & (pushes < 0))
-            integral = jnp.where(saturated, state.integral, new_integral)
-            return fuzzy - loops.K_I * integral, integral
+            return self.integrate(state.delta_trim + loops.K_U * z, loops.K_I, state, error,
+                                  dt)
         if self.output_form == "incremental":
             return state.prev_deflection + loops.K_U * z * dt, state.integral
         raise ConfigError("controller.output_form", self.output_form,
@@ -326,14 +334,8 @@ class PIDParams(AbstractController):
                        dt: Array) -> tuple[Array, Array]:
         """delta_trim - (kp E + ki int E dt + kd dE), the integral frozen while the
         output is saturated in the direction it pushes (anti-windup)."""
-        new_integral = state.integral + error * dt
-        raw = state.delta_trim - (self.kp * error + self.ki * new_integral + self.kd * d_error)
-        pushes = -self.ki * error
-        saturated = ((raw > self.delta_max) & (pushes > 0)) | (
-            (raw < self.delta_min) & (pushes < 0))
-        integral = jnp.where(saturated, state.integral, new_integral)
-        raw = state.delta_trim - (self.kp * error + self.ki * integral + self.kd * d_error)
-        return raw, integral
+        return self.integrate(state.delta_trim - (self.kp * error + self.kd * d_error),
+                              self.ki, state, error, dt)
 
     def check(self) -> None:
         """kp, ki, kd two finite gains >= 0 each (depth, pitch); the limits."""
