@@ -242,3 +242,19 @@ def test_metrics_window():
     assert metrics_window_start(loop, 1500.0) == 400.0
     assert metrics_window_start(loop, 350.0) == 300.0
     assert metrics_window_start(loop, 20.0) is None
+
+
+def test_paper_tuned_example_holds_the_controller_demos_gains():
+    """examples/paper_tuned.toml is examples/paper.toml with the gains the controller
+    demo measured (benchmarks/results/tune_controller.json), to four digits: the
+    co-design's documented starting point."""
+    tuned = load_config(ROOT / "examples" / "paper_tuned.toml")
+    paper = load_config(EXAMPLE)
+    demo = json.loads((ROOT / "benchmarks" / "results" / "tune_controller.json").read_text())
+    got = gains_for_config(paths.select(tuned.loop.params, gain_paths_for(tuned.loop.params)))
+    for loop in ("depth_gains", "pitch_gains"):
+        np.testing.assert_allclose(got[loop], demo["gains_after"][loop], rtol=2e-4)
+    # everything else as in examples/paper.toml
+    assert tuned.inputs == pytest.approx(paper.inputs)
+    assert tuned.system.cable.n_segments == paper.system.cable.n_segments
+    assert tuned.loop.params.mode == paper.loop.params.mode == "exact"

@@ -3,6 +3,7 @@ trim, system identification and the ``towjax tune`` command (tiny settings)."""
 
 import dataclasses
 import json
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -196,8 +197,89 @@ def test_gain_space_bounds_hold_and_round_trip():
     lo, hi = GAIN_BOUNDS["depth.K_U"]
     assert lo < float(x1["depth.K_U"]) < hi and x1["depth.K_D"] == 5.0
     assert float(x1["depth.K_U"]) == pytest.approx(hi * (lo / hi) ** 0.05, rel=1e-12)
+    # a start inside but near a bound (tuned gains) is kept; one on the edge is moved
+    near = hi * (lo / hi) ** 0.02
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert float(space.start({"depth.K_U": near})["depth.K_U"]) == near
+    with pytest.warns(UserWarning, match="depth.K_U"):
+        x2 = space.start({"depth.K_U": hi * (lo / hi) ** 0.005})
+    assert float(x2["depth.K_U"]) == pytest.approx(float(x1["depth.K_U"]), rel=1e-12)
     with pytest.raises(ConfigError, match="0 < lo < hi"):
         GainSpace.from_dict({"depth.K_U": (1.0, 0.5)}).start({})
     p = presets.paper_controller(mode="smooth")
     assert default_bounds(p) == GAIN_BOUNDS
     assert default_bounds(dataclasses.replace(p, output_form="incremental")) == {}
+
+
+def test_codesign_requirement_penalty_is_zero_inside_and_bounds_the_rate():
+    """The co-design's penalty: zero for tracking inside the requirement with ordinary
+    deflection rates (0.3 deg/s: what a small wing needs), the quadratic of the rate's
+    relative excess for a limit cycle at the 10 deg/s rate limit (hand-made runs)."""
+    import math
+
+    from towjax.trajectory import Trajectory
+    from tuning.codesign import Requirement, requirement_penalty
+
+    n = 201
+    t = jnp.arange(float(n))
+    req = Requirement()
+
+    def run(rate_deg_s):
+        # deflections alternating at the given rate (a square wave of one-step ramps)
+        k = np.arange(n - 1)
+        d = np.deg2rad(7.0 + rate_deg_s * (k % 2))
+        step = jnp.asarray(np.stack([d, np.full(n - 1, 0.007)], axis=1))
+        return Trajectory(t=t, y=jnp.zeros((n, 4, 6)), positions=jnp.zeros((n, 4, 3)),
+                          z=jnp.zeros((n, 9)),
+                          body_position=jnp.zeros((n, 3)).at[:, 2].set(250.1),
+                          ship_position=jnp.zeros((n, 3)), deflections=step[:1].repeat(n, 0),
+                          depth_command=jnp.full(n, 250.0), pitch_command=jnp.zeros(n),
+                          pitch=jnp.full(n, math.radians(0.2)), roll=jnp.zeros(n), extra={},
+                          step_deflections=step, newton_iterations=jnp.ones(n - 1, jnp.int32),
+                          newton_residual=jnp.zeros(n - 1),
+                          factorizations=jnp.zeros(n - 1, jnp.int32), dt=jnp.asarray(1.0),
+                          status=jnp.int32(0), steady_ok=jnp.bool_(True))
+
+    assert float(requirement_penalty(run(0.3), req, 100.0)) == 0.0
+    # the rate's RMS is the step of the square wave (every step a jump of rate * dt)
+    rms = math.radians(10.0)
+    expected = req.weight * (rms / req.rate_rms - 1.0 + req.margin) ** 2
+    assert float(requirement_penalty(run(10.0), req, 100.0)) == pytest.approx(expected,
+                                                                               rel=1e-9)
+
+
+def test_size_wing_brackets_and_bisects_the_smallest_scale(monkeypatch):
+    """size_wing's search on a stand-in for the exact run (depth RMS = 0.1 m / area
+    factor^4, a trim that fails below 0.5): from a wing that meets it shrinks until a
+    run fails, from one that fails it grows until one meets, then bisects to rtol; a
+    failed trim counts as failing."""
+    import tuning.codesign as cdm
+    from towjax.errors import ConvergenceError
+
+    values = {"wing:terminal.fins[0].chord": 0.7, "wing:terminal.fins[0].span": 2.3,
+              "gain:depth.K_E": 6.0}
+    area0 = 0.7 * 2.3
+
+    def fake(scenario, vals, gains=None):
+        f = vals["wing:terminal.fins[0].chord"] * vals["wing:terminal.fins[0].span"] / area0
+        assert vals["gain:depth.K_E"] == 6.0  # gains held
+        if f < 0.5:
+            raise ConvergenceError(0.0, float("inf"), 3, what="trim")
+        return {"depth_rms_error_m": 0.1 / f**4, "pitch_max_abs_deg": 0.5,
+                "time_at_deflection_limit_frac": 0.0}
+
+    monkeypatch.setattr(cdm, "exact_report", fake)
+    sc = cdm.Scenario.paper(n_segments=4, t_end=400.0)
+    edge = 0.2 ** 0.25  # depth RMS = 0.5 m
+    for start in (1.0, 0.8 * edge):  # meets / fails at the start
+        vals = cdm.scaled_wing(sc, values, start)
+        out = cdm.size_wing(sc, vals, rtol=0.002, progress=False)
+        f = out["factor"] * start
+        assert out["met"] and edge <= f <= edge * 1.002 + 1e-12
+        assert out["report"]["depth_rms_error_m"] <= 0.5
+        assert any(not e["met"] for e in out["evaluations"])
+    # nothing meets it within max_steps: reported as not met
+    big = cdm.scaled_wing(sc, values, 0.51)
+    out = cdm.size_wing(sc, big, max_steps=2, progress=False)
+    assert not out["met"]

@@ -124,10 +124,18 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
         _JACOBIANS[key] = jax.jit(lambda p, prm: jax.jacfwd(
             lambda x: shooting_outputs(*make(x, prm[0]))[sel])(p) / prm[2][:, None])
 
-    last = {}  # the outputs of the latest evaluation: at the solution when it returns
+    last = {"evaluations": 0}  # the outputs of the latest evaluation: at the solution
 
     def residual(p, prm):
         q, tg, e = prm
+        if not bool(jnp.all(jnp.isfinite(p))):
+            # Newton ran off to infinity: the targets lie beyond what the parameters can
+            # reach (a fin's lift saturates past its stall angle, docs/model.md)
+            raise ConvergenceError(0.0, float("inf"), last["evaluations"], what=what, hint=(
+                "the Newton step ran off to non-finite parameters: the targets are out of "
+                "reach (for a trim: no deflection holds this depth and pitch -- a fin's "
+                "lift saturates past its stall angle; a larger wing or a shallower depth)"))
+        last["evaluations"] += 1
         last["outputs"] = steady_outputs(*make(p, q), passes)
         return (last["outputs"][jnp.asarray(select)] - tg) / e
 

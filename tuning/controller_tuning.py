@@ -111,6 +111,10 @@ GAIN_BOUNDS: dict[str, tuple[float, float]] = {
 #: How far inside its bounds a gain that starts outside them is moved (a fraction of
 #: the log-width of the interval).
 START_INSIDE = 0.05
+#: A start closer than this (a fraction of the log-width) to a bound counts as on it:
+#: the bounded map's derivative there is below ~1 % of its largest, so such a start
+#: would hardly move. Starts further inside (tuned gains, say) are kept as they are.
+START_EDGE = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,9 +143,10 @@ class GainSpace:
         return None
 
     def start(self, gains: dict) -> dict:
-        """The starting gains, each bounded one moved strictly inside its bounds (to
-        :data:`START_INSIDE` of the interval's log-width from the end it is beyond, with
-        a warning naming it); ``ConfigError`` for bounds that are not 0 < lo < hi."""
+        """The starting gains, each bounded one that is outside its bounds or on one
+        (within :data:`START_EDGE` of the interval's log-width) moved inside, to
+        :data:`START_INSIDE` of the log-width from that end, with a warning naming it;
+        the others unchanged. ``ConfigError`` for bounds that are not 0 < lo < hi."""
         out = dict(gains)
         for path, lo, hi in self.bounds:
             if not 0.0 < lo < hi:
@@ -149,10 +154,11 @@ class GainSpace:
             if path not in gains:
                 continue
             v = float(gains[path])
-            inner = START_INSIDE * math.log(hi / lo)
-            a, b = lo * math.exp(inner), hi * math.exp(-inner)
-            if not a <= v <= b:
-                moved = min(max(v, a), b)
+            width = math.log(hi / lo)
+            edge_lo, edge_hi = lo * math.exp(START_EDGE * width), hi * math.exp(-START_EDGE * width)
+            if not edge_lo < v < edge_hi:
+                inner = START_INSIDE * width
+                moved = min(max(v, lo * math.exp(inner)), hi * math.exp(-inner))
                 warnings.warn(f"{path} = {v:.6g} starts outside or on its bounds "
                               f"({lo:.6g}, {hi:.6g}) (tuning.controller_tuning.GAIN_BOUNDS): "
                               f"starting from {moved:.6g}", stacklevel=3)

@@ -2,7 +2,10 @@
 line.
 
 - ``--demo controller`` (default): :mod:`tuning.controller_tuning`;
-- ``--demo codesign``: :mod:`tuning.codesign`;
+- ``--demo codesign``: :mod:`tuning.codesign` (the joint L-BFGS on gains and main
+  wing, then the gains re-tuned alone for that wing, the wing sized on the
+  paper-exact controller, and the check that a 5 % smaller wing, re-tuned, fails;
+  start it from tuned gains, e.g. ``examples/paper_tuned.toml``);
 - ``--demo sysid``: :mod:`tuning.system_id` (the config is not used beyond N);
 - ``--robust``: :mod:`tuning.robust` (gains for the expected cost over random currents;
   :func:`write_robust`).
@@ -31,7 +34,17 @@ from towjax.config import config_from_dict, distribution_for_config, dump_toml, 
 from towjax.errors import ConfigError
 from towjax.files import write_csv, write_json
 from towjax.plotting import plot_metric_histograms, pyplot, save_figure
-from tuning.codesign import Requirement, codesign, designed, smaller_wing_check
+from tuning.codesign import (
+    Requirement,
+    codesign,
+    designed,
+    exact_report,
+    retune,
+    scaled_wing,
+    size_wing,
+    smaller_wing_check,
+    wing_area,
+)
 from tuning.controller_tuning import apply_gains, gains_for_config, tune_controller
 from tuning.iterations import MAXITER, REASONS
 from tuning.robust import REPORTED, comparison_table, heldout_statistics, robust_tune
@@ -140,17 +153,32 @@ def cmd_tune(args) -> int:
         info("co-design of gains and main wing (L-BFGS; trim solved inside the objective)")
         cd = codesign(scenario, maxiter=args.maxiter or 20,
                       bounds={} if args.no_bounds else None, progress=not args.no_progress)
-        final = designed(exact, cd.after)
+        codesigned = {"area_m2": cd.area_after, "values": cd.after,
+                      "exact": exact_report(scenario, cd.after)}
+        info("re-tuning the gains alone for the co-designed wing (requirement's bounds)")
+        values, retuned = retune(scenario, cd.after, maxiter=args.maxiter or 15,
+                                 progress=not args.no_progress)
+        info("sizing: the smallest scale of that wing (aspect ratio and gains held) that "
+             "meets the requirement with the paper-exact controller")
+        sizing = size_wing(scenario, values, progress=not args.no_progress)
+        final_values = scaled_wing(scenario, values, sizing["factor"])
+        final = designed(exact, final_values)
         params1 = final.loop.params
-        gains = {k[5:]: v for k, v in cd.after.items() if k.startswith("gain:")}
-        extra = {"area_before_m2": cd.area_before, "area_after_m2": cd.area_after,
-                 "main_wing_after": {"chord_m": cd.after["wing:terminal.fins[0].chord"],
-                                     "span_m": cd.after["wing:terminal.fins[0].span"]},
+        gains = {k[5:]: v for k, v in final_values.items() if k.startswith("gain:")}
+        extra = {"area_before_m2": cd.area_before,
+                 "area_after_m2": float(wing_area(final.system)),
+                 "main_wing_after": {"chord_m": final_values["wing:terminal.fins[0].chord"],
+                                     "span_m": final_values["wing:terminal.fins[0].span"]},
                  "trim_after_deg": np.degrees(np.asarray(final.inputs)).tolist(),
                  "gains_after": gains_for_config(gains), "tune_wall_s": cd.wall_s,
                  "iterations": int(cd.result.history.n_iterations),
                  "optimizer_message": cd.result.message,
-                 "stop_reason": cd.result.message, "skipped_iterations": 0}
+                 "stop_reason": cd.result.message, "skipped_iterations": 0,
+                 "codesigned": codesigned,
+                 "retuned": {"stop_reason": retuned.result.message,
+                             "iterations": retuned.iterations,
+                             "gains": gains_for_config(retuned.after)},
+                 "sizing": sizing}
         tuned.setdefault("controller", {}).update(gains_for_config(gains))
         tuned["body"] = {**tuned.get("body", {}), "fin": fin_tables(final.system.terminal)}
         d = np.degrees(np.asarray(final.inputs))
@@ -161,7 +189,7 @@ def cmd_tune(args) -> int:
     if args.demo == "codesign":  # is the requirement active? a 5 % smaller wing, re-tuned
         info("check: the main wing 5 % smaller, re-trimmed and re-tuned (paper-exact run)")
         extra["smaller_wing_check"] = smaller_wing_check(
-            scenario, cd.after, factor=0.95, maxiter=args.maxiter or 15,
+            scenario, final_values, factor=0.95, maxiter=args.maxiter or 15,
             progress=not args.no_progress)
         extra["requirement_met_after"] = Requirement().met(after)
     if args.demo == "controller":  # the tuned (smooth) controller itself, before and after

@@ -1,0 +1,25 @@
+"""The trim's errors for targets out of the fins' reach."""
+
+import math
+
+import jax.numpy as jnp
+import pytest
+
+from towjax import presets
+from towjax.errors import ConvergenceError
+from towjax.trim import trim
+from tuning import paths
+
+
+def test_trim_out_of_reach_raises_a_convergence_error():
+    """A main wing at 35 % of its area cannot hold the paper's depth at any deflection
+    (its lift saturates past the stall angle, docs/model.md): Newton runs off to an
+    infinite deflection, which must be a ConvergenceError that says so, not an error
+    about the configuration's deflections from deep inside the steady state."""
+    system = presets.paper(12)
+    fin = system.terminal.fins[0]
+    r = math.sqrt(0.35)
+    small = paths.assign(system, {"terminal.fins[0].chord": fin.chord * r,
+                                  "terminal.fins[0].span": fin.span * r})
+    with pytest.raises(ConvergenceError, match="out of reach"):
+        trim(small, 253.6, 0.0, guess=jnp.deg2rad(jnp.array([7.0, 0.4])))
