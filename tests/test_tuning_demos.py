@@ -283,3 +283,9 @@ def test_size_wing_brackets_and_bisects_the_smallest_scale(monkeypatch):
     big = cdm.scaled_wing(sc, values, 0.51)
     out = cdm.size_wing(sc, big, max_steps=2, progress=False)
     assert not out["met"]
+    # bad settings are refused before any run, naming the argument
+    from towjax.errors import ConfigError
+    for bad, name in ((dict(shrink=1.0), "shrink"), (dict(rtol=0.0), "rtol"),
+                      (dict(max_steps=0), "max_steps")):
+        with pytest.raises(ConfigError, match=name):
+            cdm.size_wing(sc, values, progress=False, **bad)
