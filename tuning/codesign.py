@@ -76,6 +76,13 @@ class Requirement:
                 and report["time_at_deflection_limit_frac"] == 0.0)
 
 
+def part(values: dict, kind: str) -> dict:
+    """The ``kind`` ("gain" or "wing") entries of a co-design's ``values``
+    ({"gain:<path>"/"wing:<path>": value}), keyed by their paths."""
+    prefix = kind + ":"
+    return {k[len(prefix):]: v for k, v in values.items() if k.startswith(prefix)}
+
+
 def wing_area(system) -> jax.Array:
     """Planform area of the main wing (fins[0]), m^2."""
     fin = system.terminal.fins[0]
@@ -133,19 +140,19 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
     guess = jnp.asarray(sc.inputs)
 
     def to_u(x):
-        g = space.to_u({k[5:]: v for k, v in x.items() if k.startswith("gain:")})
+        g = space.to_u(part(x, "gain"))
         return {**{"gain:" + k: v for k, v in g.items()},
                 **{k: jnp.log(v) for k, v in x.items() if k.startswith("wing:")}}
 
     def from_u(u):
-        g = space.from_u({k[5:]: v for k, v in u.items() if k.startswith("gain:")})
+        g = space.from_u(part(u, "gain"))
         return {**{"gain:" + k: v for k, v in g.items()},
                 **{k: jnp.exp(v) for k, v in u.items() if k.startswith("wing:")}}
 
     def split(u):
         x = from_u(u)
-        gains = {k[5:]: v for k, v in x.items() if k.startswith("gain:")}
-        wing = {k[5:]: v for k, v in x.items() if k.startswith("wing:")}
+        gains = part(x, "gain")
+        wing = part(x, "wing")
         return paths.assign(params0, gains), paths.assign(system0, wing)
 
     def run(u):
@@ -175,8 +182,8 @@ def designed(scenario: Scenario, values: dict, retrim: bool = True) -> Scenario:
     """``scenario`` with the co-designed gains and wing ({"gain:..."/"wing:...": value})
     written in, re-trimmed (Python edge: :func:`towjax.trim.trim`) unless ``retrim`` is
     False."""
-    gains = {k[5:]: v for k, v in values.items() if k.startswith("gain:")}
-    wing = {k[5:]: v for k, v in values.items() if k.startswith("wing:")}
+    gains = part(values, "gain")
+    wing = part(values, "wing")
     system = paths.assign(scenario.system, wing)
     params = paths.assign(scenario.loop.params, gains)
     depth0 = float(scenario.loop.commands.at(jnp.zeros(()))[0])
@@ -334,7 +341,7 @@ def depth_gain_scan(scenario: Scenario, values: dict, *, requirement: Requiremen
     pitch_max_abs_deg}}."""
     req = Requirement() if requirement is None else requirement
     keys = ("depth.K_E", "depth.K_D", "depth.K_U")
-    base = {k[5:]: v for k, v in values.items() if k.startswith("gain:")}
+    base = part(values, "gain")
     exact = designed(scenario.with_controller_mode("exact"), values)
     if not all(k in base for k in keys):
         base.update({k: float(v) for k, v in paths.select(exact.loop.params, keys).items()})

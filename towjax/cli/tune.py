@@ -39,6 +39,7 @@ from tuning.codesign import (
     codesign,
     designed,
     exact_report,
+    part,
     retune,
     scaled_wing,
     size_wing,
@@ -164,7 +165,7 @@ def cmd_tune(args) -> int:
         final_values = scaled_wing(scenario, values, sizing["factor"])
         final = designed(exact, final_values)
         params1 = final.loop.params
-        gains = {k[5:]: v for k, v in final_values.items() if k.startswith("gain:")}
+        gains = part(final_values, "gain")
         extra = {"area_before_m2": cd.area_before,
                  "area_after_m2": float(wing_area(final.system)),
                  "main_wing_after": {"chord_m": final_values["wing:terminal.fins[0].chord"],
