@@ -29,7 +29,7 @@ CELL_TIMEOUT_S = 1500
 #: whole-run gradients or batches; 02 repeats the validation studies that
 #: test_steady/test_waves already check; 01 the paper scenario that test_closed_loop
 #: checks): marked slow, so the default suite stays within its budget (measured 8 min
-#: 51 s on 2 idle cores with 01 in it); ``.ci/run`` executes them in its second step
+#: 51 s on 2 idle cores with 01 in it); ``.ci/run --slow`` executes them after it
 #: (``-m slow``).
 SLOW_NOTEBOOKS = {"01_reproduce_paper.ipynb", "02_validation.ipynb", "03_gain_tuning.ipynb",
                   "04_wing_codesign.ipynb", "05_monte_carlo_currents.ipynb"}
