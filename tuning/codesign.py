@@ -246,12 +246,12 @@ def size_wing(scenario: Scenario, values: dict, *, requirement: Requirement | No
     factor), evaluations: [{factor, met, depth_rms_error_m, pitch_max_abs_deg,
     time_at_deflection_limit_frac}]}."""
     req = Requirement() if requirement is None else requirement
-    for name, value, ok in (("shrink", shrink, 0.0 < shrink < 1.0), ("rtol", rtol, rtol > 0.0),
-                            ("max_steps", max_steps, int(max_steps) >= 1)):
+    for name, value, ok, rule in (
+            ("shrink", shrink, 0.0 < shrink < 1.0, "must be between 0 and 1 (exclusive)"),
+            ("rtol", rtol, rtol > 0.0, "must be > 0"),
+            ("max_steps", max_steps, int(max_steps) >= 1, "must be an integer >= 1")):
         if not ok:
-            raise ConfigError(name, value, {"shrink": "must be between 0 and 1 (exclusive)",
-                                            "rtol": "must be > 0",
-                                            "max_steps": "must be an integer >= 1"}[name])
+            raise ConfigError(name, value, rule)
     evaluations = []
     reports: dict = {}
 
