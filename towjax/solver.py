@@ -344,13 +344,9 @@ def _implicit_jvp(residual, jacobian, layout, primals, tangents):
     y, z = out.y, out.z
     # Implicit function theorem at the solution: J dx = -(dF/dparams) dparams. The
     # guess, the factor and the options only steer the iteration: no tangent.
-    # Both linearisations of the residual are rematerialised (jax.checkpoint): in reverse
-    # mode the forward sweep then keeps the solution, not the residual's ~500
-    # intermediates a step, and the gradient program compiles ~15 % faster
-    # (docs/performance.md, "The gradient step by step").
-    _, dF = jax.jvp(jax.checkpoint(lambda p: residual(y, z, p)), (params,), (tangents[1],))
+    _, dF = jax.jvp(lambda p: residual(y, z, p), (params,), (tangents[1],))
     # J (in the solver's layout of the unknowns) as a linear map: no Jacobian formed.
-    _, lin = jax.linearize(jax.checkpoint(lambda y_, z_: residual(y_, z_, params)), y, z)
+    _, lin = jax.linearize(lambda y_, z_: residual(y_, z_, params), y, z)
     # One flat right-hand side: custom_linear_solve transposes only an all-linear b
     # (a block of dF can be a known zero, e.g. the cable rows for a vehicle parameter).
     n = dF[0].size
