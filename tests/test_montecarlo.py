@@ -197,6 +197,22 @@ def test_batch_equals_python_loop(cfg, setup, batch):
         _close(batch.series["depth"][i], series["depth"], f"scenario {i}: depth")
 
 
+@pytest.mark.slow  # one more compilation of the batch, under vmap
+def test_lanes_under_vmap_equal_the_unbatched_batch(cfg, setup, batch):
+    """The accelerators' default (``vmap`` over lanes, the batched Newton) gives the CPU
+    default's results: two lanes of a chunk of 4 (one padding member), the failing
+    scenario in the first group with a good one."""
+    _, samples, kw = setup
+    vm = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, samples=samples,
+                       **{**kw, "chunk": 4}, lanes=2, devices=jax.devices()[:1])
+    assert (vm.info["lanes"], vm.info["chunk"], vm.info["padded"]) == (2, 4, 1)
+    assert batch.info["lanes"] == 1
+    assert vm.failed.tolist() == batch.failed.tolist()
+    for name in batch.metrics:
+        _close(vm.metrics[name], batch.metrics[name], name)
+    _close(vm.series["depth"][~vm.failed], batch.series["depth"][~batch.failed], "depth")
+
+
 def test_same_key_same_result(cfg, setup, batch):
     dist, samples, kw = setup
     again = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, samples=samples,

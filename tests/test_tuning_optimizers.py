@@ -216,6 +216,95 @@ def test_non_finite_objective_stops_with_finite_params():
     np.testing.assert_array_equal(res.params, np.ones(2))
 
 
+EVALUATIONS = {"values": 0, "gradients": 0}
+
+
+@jax.custom_vjp
+def _counted(x):
+    return x
+
+
+def _counted_fwd(x):
+    jax.debug.callback(lambda: EVALUATIONS.__setitem__("values", EVALUATIONS["values"] + 1))
+    return x, None
+
+
+def _counted_bwd(_, ct):
+    jax.debug.callback(
+        lambda: EVALUATIONS.__setitem__("gradients", EVALUATIONS["gradients"] + 1))
+    return (ct,)
+
+
+_counted.defvjp(_counted_fwd, _counted_bwd)
+
+
+def cliff(x):
+    """(x - 3)^2 with a smooth cliff of height 1000 at x[0] = 1 (like a closed loop that
+    turns unstable past a gain): L-BFGS's full steps keep landing on the cliff. Every
+    evaluation and every reverse pass is counted on the host (EVALUATIONS)."""
+    x = _counted(x)
+    return jnp.sum((x - 3.0) ** 2) + 1e3 * jax.nn.sigmoid(200.0 * (x[0] - 1.0))
+
+
+def jump(x):
+    """(x - 3)^2 with a jump of 1000 past x[0] = 1: the loss falls up to the edge, where
+    no strong-Wolfe point lies (counted like :func:`cliff`)."""
+    x = _counted(x)
+    return jnp.sum((x - 3.0) ** 2) + jnp.where(x[0] > 1.0, 1e3, 0.0)
+
+
+def test_the_edge_of_a_jump_is_located_on_losses_alone():
+    EVALUATIONS.update(values=0, gradients=0)
+    res = lbfgs(jump, jnp.zeros(3), maxiter=30)
+    h = res.history
+    assert (int(h.n_values), int(h.n_gradients)) == (EVALUATIONS["values"],
+                                                     EVALUATIONS["gradients"])
+    n = int(h.n_iterations)
+    # the symmetric start keeps the three coordinates equal: they stop at the edge
+    assert 0.999 < float(res.params[0]) <= 1.0
+    np.testing.assert_allclose(res.params, float(res.params[0]), rtol=1e-12)
+    # at most two gradients per iteration (the one that finds the steep descent, and
+    # the one at the located edge) and one at the start; the rest are losses alone
+    assert int(h.n_gradients) <= 2 * n + 1 < int(h.n_values)
+    assert np.all(np.diff(np.asarray(h.loss)[: n + 1]) <= 0.0)
+
+
+@pytest.mark.parametrize("line_search", ["wolfe", "armijo"])
+def test_line_search_computes_gradients_only_where_the_loss_does_not_decide(line_search):
+    """The history counts what was evaluated (checked against a count on the host), and
+    trials rejected on their loss alone cost no reverse pass."""
+    EVALUATIONS.update(values=0, gradients=0)
+    res = lbfgs(cliff, jnp.zeros(3), maxiter=30, line_search=line_search)
+    h = res.history
+    assert (int(h.n_values), int(h.n_gradients)) == (EVALUATIONS["values"],
+                                                     EVALUATIONS["gradients"])
+    n = int(h.n_iterations)
+    # one gradient at the start and at least one per accepted step; the trials on the
+    # cliff were rejected by their loss
+    assert n + 1 <= int(h.n_gradients) < int(h.n_values)
+    assert int(h.n_values) - int(h.n_gradients) >= 3
+    assert float(res.params[0]) < 1.0  # stays off the cliff
+    np.testing.assert_allclose(res.params[1:], 3.0, atol=1e-6)
+    loss = np.asarray(h.loss)[: n + 1]
+    assert np.all(np.diff(loss) <= 0.0)
+
+
+def test_every_optimiser_counts_its_evaluations(rosen_results):
+    res = rosen_results[(10, "wolfe")]
+    h = res.history
+    assert int(h.n_values) >= int(h.n_gradients) >= int(h.n_iterations) + 1
+    res = adam(rosenbrock, jnp.array([-1.2, 1.0]), steps=7)
+    assert int(res.history.n_values) == int(res.history.n_gradients) == 8
+    for method in ("lm", "gn"):  # a residual evaluation per trial, a Jacobian per accepted
+        h = fit(Y_NOISY, method).history
+        n = int(h.n_iterations)
+        assert int(h.n_values) >= int(h.n_gradients) >= 1
+        if method == "gn":  # every iteration is an accepted step
+            assert int(h.n_gradients) == n + 1
+        else:  # every iteration is one trial
+            assert int(h.n_values) == n + 1
+
+
 # ----------------------------------------------------------------------------- Adam
 
 

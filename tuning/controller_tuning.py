@@ -197,7 +197,9 @@ def with_smoothing(params, smoothing):
 class TuneResult:
     """Gains before/after (config units are derived by :func:`gains_for_config`), the loss
     history (every stage's iterations, in order), the optimiser's result of the last
-    stage, the temperatures of the stages, the iterations in all and the wall time, s."""
+    stage, the temperatures of the stages, the iterations in all, the wall time, s, and
+    the objective's evaluations in all: ``n_values`` forward runs, ``n_gradients`` of them
+    with a reverse pass (:class:`tuning.History`)."""
 
     before: dict
     after: dict
@@ -207,6 +209,8 @@ class TuneResult:
     smoothing: tuple = ()
     iterations: int = 0
     bounds: dict = dataclasses.field(default_factory=dict)
+    n_values: int = 0
+    n_gradients: int = 0
 
 
 def tune_controller(scenario: Scenario, *, targets: Targets | None = None,
@@ -250,6 +254,7 @@ def tune_controller(scenario: Scenario, *, targets: Targets | None = None,
 
     t0 = time.perf_counter()
     u, hist, n_it, res = space.to_u(x0), [], 0, None
+    n_values = n_gradients = 0
     for tau in stages:
         if progress and len(stages) > 1:
             print(f"smoothing temperature {tau:g} grades", flush=True)
@@ -259,12 +264,15 @@ def tune_controller(scenario: Scenario, *, targets: Targets | None = None,
         h = np.asarray(res.history.loss)
         hist.extend(h[np.isfinite(h)].tolist())
         n_it += int(res.history.n_iterations)
+        n_values += int(res.history.n_values)
+        n_gradients += int(res.history.n_gradients)
     wall = time.perf_counter() - t0
     return TuneResult(before={k: float(v) for k, v in x0.items()},
                       after={k: float(v) for k, v in space.from_u(u).items()},
                       loss_history=np.asarray(hist), result=res, wall_s=wall,
                       smoothing=stages, iterations=n_it,
-                      bounds={k: [lo, hi] for k, lo, hi in space.bounds})
+                      bounds={k: [lo, hi] for k, lo, hi in space.bounds},
+                      n_values=n_values, n_gradients=n_gradients)
 
 
 def apply_gains(params, gains: dict):

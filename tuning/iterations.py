@@ -79,6 +79,12 @@ class History:
             Levenberg-Marquardt).
         converged: () bool, True when a tolerance (gtol, ftol or xtol) stopped the run.
         reason: () int, stop-reason code, see :data:`REASONS`.
+        n_values: () int, evaluations of the objective in all (the start and every
+            trial point; for least squares, of the residuals).
+        n_gradients: () int, of those, the ones whose gradient (Jacobian) was computed
+            too. With whole-run objectives a gradient costs several forward runs: the
+            cost of a run is about ``n_values`` forward runs plus ``n_gradients``
+            reverse passes.
     """
 
     loss: Array
@@ -87,6 +93,8 @@ class History:
     n_iterations: Array
     converged: Array
     reason: Array
+    n_values: Array
+    n_gradients: Array
 
 
 @jax.tree_util.register_dataclass
@@ -277,13 +285,15 @@ def record(hist, index: Array, ok: Array, f: Array, gnorm: Array, x: Array):
             x_h.at[idx].set(x, mode="drop"))
 
 
-def make_history(hist, unravel, n_iterations: Array, reason: Array) -> History:
+def make_history(hist, unravel, n_iterations: Array, reason: Array, n_values: Array,
+                 n_gradients: Array) -> History:
     loss_h, gn_h, x_h = hist
     reason = jnp.where(reason == RUNNING, MAXITER, reason).astype(jnp.int32)
     converged = jnp.isin(reason, jnp.asarray(CONVERGED_CODES))
     return History(loss=loss_h, grad_norm=gn_h, params=jax.vmap(unravel)(x_h),
                    n_iterations=n_iterations.astype(jnp.int32), converged=converged,
-                   reason=reason)
+                   reason=reason, n_values=jnp.asarray(n_values, jnp.int32),
+                   n_gradients=jnp.asarray(n_gradients, jnp.int32))
 
 
 def check_int(name: str, value: int, minimum: int) -> int:

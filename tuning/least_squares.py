@@ -207,7 +207,8 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
         hist = record(c["hist"], it, ~xstop, F_k, gn_k, x_k)
         report(progress, it, F_k, gn_k)
         return dict(x=x_k, r=r_k, J=J_k, F=F_k, g=g_k, gn=gn_k, mu=mu_new, nu=nu_new, it=it,
-                    reason=reason, hist=hist)
+                    reason=reason, hist=hist, n_values=c["n_values"] + 1,
+                    n_gradients=c["n_gradients"] + cand.astype(jnp.int32))
 
     def gn_body(c):
         x, r, J, F, g = (c[k] for k in ("x", "r", "J", "F", "g"))
@@ -252,17 +253,20 @@ def _gn_impl(fun_s, progress_s, x0, damping0, gtol, xtol, ftol, *, maxiter, meth
         hist = record(c["hist"], it, acc, F_k, gn_k, x_k)
         report(progress, it, F_k, gn_k)
         return dict(x=x_k, r=r_k, J=J_k, F=F_k, g=g_k, gn=gn_k, mu=c["mu"], nu=c["nu"], it=it,
-                    reason=reason, hist=hist)
+                    reason=reason, hist=hist, n_values=c["n_values"] + ls["i"],
+                    n_gradients=c["n_gradients"] + cand.astype(jnp.int32))
 
     def cond(c):
         return (c["reason"] == RUNNING) & (c["it"] < maxiter)
 
     carry = dict(x=x, r=r0, J=J0, F=F0, g=g0, gn=gn0, mu=jnp.asarray(damping0, x.dtype),
                  nu=jnp.asarray(2.0, x.dtype), it=jnp.zeros((), jnp.int32), reason=reason0,
-                 hist=init_history(maxiter, x, F0, gn0))
+                 hist=init_history(maxiter, x, F0, gn0),
+                 n_values=jnp.ones((), jnp.int32), n_gradients=jnp.ones((), jnp.int32))
     c = lax.while_loop(cond, lm_body if method == "lm" else gn_body, carry)
     report_final(progress, c["it"], c["F"], c["gn"])
-    history: History = make_history(c["hist"], unravel, c["it"], c["reason"])
+    history: History = make_history(c["hist"], unravel, c["it"], c["reason"], c["n_values"],
+                                    c["n_gradients"])
 
     r, J = c["r"], c["J"]
     m, n = J.shape

@@ -232,15 +232,17 @@ def _adam_impl(fun_s, progress_s, schedule_s, x0, lr_value, b1, b2, eps, gtol, *
         out = dict(x=pick(x_new, c["x"]), state=pick(st_new, c["state"]),
                    f=pick(f_new, c["f"]), aux=pick(aux_new, c["aux"]),
                    g=pick(g_new, c["g"]), gn=pick(gn_new, c["gn"]), it=it, reason=reason,
-                   hist=hist)
+                   hist=hist, n_eval=c["n_eval"] + 1)
         report(progress, it, out["f"], out["gn"])
         return out
 
     carry = dict(x=x, state=adam_init(x), f=f0, aux=aux0, g=g0, gn=gn0,
-                 it=jnp.zeros((), jnp.int32), reason=reason0, hist=hist0)
+                 it=jnp.zeros((), jnp.int32), reason=reason0, hist=hist0,
+                 n_eval=jnp.ones((), jnp.int32))
     c = lax.while_loop(cond, body, carry)
     report_final(progress, c["it"], c["f"], c["gn"])
-    history = make_history(c["hist"], unravel, c["it"], c["reason"])
+    n_eval = c["n_eval"]
+    history = make_history(c["hist"], unravel, c["it"], c["reason"], n_eval, n_eval)
     return OptimizeResult(params=unravel(c["x"]), loss=c["f"], grad_norm=c["gn"],
                           history=history, aux=c["aux"] if has_aux else None)
 
@@ -257,127 +259,202 @@ _C2 = 0.9  # curvature constant for quasi-Newton directions (N&W eq. 3.7)
 _LS_FAIL, _LS_ARMIJO, _LS_WOLFE = 0, 1, 2
 
 
+def _inner(a_lo, a_hi):
+    """The middle 80 % of the interval between ``a_lo`` and ``a_hi``: (left, right)."""
+    width = jnp.abs(a_hi - a_lo)
+    return jnp.minimum(a_lo, a_hi) + 0.1 * width, jnp.maximum(a_lo, a_hi) - 0.1 * width
+
+
 def _cubic_min(a_lo, f_lo, d_lo, a_hi, f_hi, d_hi):
-    """Minimiser of the cubic through (a, f, f') at both ends (N&W eq. 3.59), safeguarded
-    to the middle 80 % of the interval; bisection when it is undefined."""
+    """Minimiser of the cubic through (a, f, f') at both ends (N&W eq. 3.59) when it lies
+    in the middle 80 % of the interval; bisection otherwise or when it is undefined."""
     d1 = d_lo + d_hi - 3.0 * (f_lo - f_hi) / (a_lo - a_hi)
     disc = d1 * d1 - d_lo * d_hi
     d2 = jnp.sign(a_hi - a_lo) * jnp.sqrt(jnp.maximum(disc, 0.0))
     a = a_hi - (a_hi - a_lo) * (d_hi + d2 - d1) / (d_hi - d_lo + 2.0 * d2)
-    width = jnp.abs(a_hi - a_lo)
-    left = jnp.minimum(a_lo, a_hi) + 0.1 * width
-    right = jnp.maximum(a_lo, a_hi) - 0.1 * width
+    left, right = _inner(a_lo, a_hi)
     ok = (jnp.isfinite(a) & (disc >= 0.0) & (a >= left) & (a <= right)
           & jnp.isfinite(f_hi) & jnp.isfinite(d_hi))
     return jnp.where(ok, a, 0.5 * (a_lo + a_hi))
 
 
-def _wolfe_search(vg, x, f0, g0, d, a0, max_evals):
+def _quadratic_min(a_lo, f_lo, d_lo, a_hi, f_hi):
+    """Minimiser of the quadratic through (a, f, f') at ``a_lo`` and f at ``a_hi`` (N&W
+    eq. 3.57), for a far end whose slope was not evaluated, clipped to the middle 80 %
+    of the interval (bisection when it is undefined): a far end high above the linear
+    model gives the step a tenth of the way from ``a_lo``."""
+    w = a_hi - a_lo
+    curv = (f_hi - f_lo - d_lo * w) / (w * w)
+    a = a_lo - d_lo / (2.0 * curv)
+    left, right = _inner(a_lo, a_hi)
+    ok = jnp.isfinite(a) & (curv > 0.0) & jnp.isfinite(f_hi)
+    return jnp.where(ok, jnp.clip(a, left, right), 0.5 * (a_lo + a_hi))
+
+
+def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     """Strong-Wolfe line search, Nocedal & Wright Alg. 3.5 (bracketing) + 3.6 (zoom).
 
-    One ``lax.while_loop`` with at most ``max_evals`` evaluations of ``vg(x) -> (f, g)``.
-    A non-finite trial counts as "too far" (the interval shrinks towards the last good
-    step). When no strong-Wolfe point is found the best point with sufficient decrease is
-    returned (status ``_LS_ARMIJO``), if any.
+    One ``lax.while_loop`` of at most ``max_evals`` trials (and one more evaluation at
+    the end, see below). A trial evaluates the loss, ``value_and_pullback(x) ->
+    (f, pullback)``, and its gradient, ``pullback()``, only when the loss alone does not
+    settle the trial: one without sufficient decrease, or not below the bracket's low
+    end, becomes the bracket's far end on its loss alone (a whole-run gradient costs
+    several forward runs). The zoom interpolates with a cubic when both ends' slopes are
+    known, else with the quadratic through the low end's loss and slope and the far
+    end's loss. A non-finite loss or gradient counts as "too far".
+
+    When a trial below the low end still descends too steeply for the curvature
+    condition against a far end rejected on its loss — the loss falls up to the edge of
+    a cliff, and no Wolfe point lies before it — the edge is located by bisection on
+    losses alone, until the bracket is within 10 % of its far end; the lowest such
+    point is then evaluated once more, with its gradient. When no strong-Wolfe point is
+    found the best point with sufficient decrease is returned (status ``_LS_ARMIJO``),
+    if any.
 
     Returns:
-        ``(status, alpha, f, g, any_finite)``: status code, step, loss and gradient at
-        ``x + alpha d`` (``f0``, ``g0`` when status is ``_LS_FAIL``), and whether any
-        trial was finite.
+        ``(status, alpha, f, g, any_finite, n_values, n_gradients)``: status code, step,
+        loss and gradient at ``x + alpha d`` (``f0``, ``g0`` when status is
+        ``_LS_FAIL``), whether any trial's loss was finite, and the numbers of loss and
+        of gradient evaluations.
     """
     d0 = g0 @ d
     zero = jnp.zeros_like(f0)
+    no_gradient = jnp.full_like(g0, jnp.nan)
 
     def cond(c):
         return (c["phase"] < 2) & (c["i"] < max_evals)
 
     def body(c):
         bracketing = c["phase"] == 0
-        a = jnp.where(bracketing, c["a_cur"],
-                      _cubic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"], c["d_hi"]))
-        f_a, g_a = vg(x + a * d)
-        dp = g_a @ d
-        fin = all_finite(f_a, g_a)
-        armijo = fin & (f_a <= f0 + _C1 * a * d0)
-        curv = fin & (jnp.abs(dp) <= -_C2 * d0)
-        wolfe = armijo & curv
+        edge = c["edge"]
+        zoom = jnp.where(
+            c["hi_slope"],
+            _cubic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"], c["d_hi"]),
+            jnp.where(edge, 0.5 * (c["lo"] + c["hi"]),
+                      _quadratic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"])))
+        a = jnp.where(bracketing, c["a_cur"], zoom)
+        f_a, pullback = value_and_pullback(x + a * d)
+        decrease = jnp.isfinite(f_a) & (f_a <= f0 + _C1 * a * d0)
+        # the far end on the loss alone: Alg. 3.5's zoom(a_prev, a), Alg. 3.6's hi = a
+        far_by_loss = ~decrease | jnp.where(bracketing, (c["i"] > 0) & (f_a >= c["f_prev"]),
+                                            f_a >= c["f_lo"])
+        with_gradient = ~far_by_loss & ~edge
+        g_a = lax.cond(with_gradient, pullback, lambda: no_gradient)
+        good = with_gradient & all_finite(g_a)  # a non-finite gradient: too far as well
+        passed = ~far_by_loss & edge  # a lower point towards the edge, on its loss alone
+        far = ~(good | passed)
+        dp = jnp.where(good, g_a @ d, jnp.nan)
+        wolfe = good & (jnp.abs(dp) <= -_C2 * d0)
+        flip = bracketing & good & ~wolfe & (dp >= 0.0)  # Alg. 3.5's zoom(a, a_prev)
+        extend = bracketing & good & ~wolfe & ~flip  # still descending: extrapolate
+        swap = ~bracketing & good & (dp * (c["hi"] - c["lo"]) >= 0.0)  # Alg. 3.6's hi = lo
+        edge_next = edge | (~bracketing & ~c["hi_slope"] & good & ~wolfe & ~swap)
 
-        # bracketing phase (Alg. 3.5)
-        b_hi = ~armijo | ((c["i"] > 0) & (f_a >= c["f_prev"]))  # zoom(a_prev, a)
-        b_flip = ~b_hi & ~curv & (dp >= 0.0)  # zoom(a, a_prev)
-        b_ext = ~b_hi & ~curv & ~b_flip  # still descending: extrapolate
-        # zoom phase (Alg. 3.6)
-        z_hi = ~armijo | (f_a >= c["f_lo"])
-        z_swap = ~z_hi & (dp * (c["hi"] - c["lo"]) >= 0.0)
-
-        def sel(b_val, z_val):
-            return jnp.where(bracketing, b_val, z_val)
-
-        keep = (c["lo"], c["f_lo"], c["d_lo"])
-        prev = (c["a_prev"], c["f_prev"], c["d_prev"])
         trial = (a, f_a, dp)
-        old_hi = (c["hi"], c["f_hi"], c["d_hi"])
-        new_lo = [sel(jnp.where(b_hi, p, t), jnp.where(z_hi, k, t))
-                  for p, t, k in zip(prev, trial, keep, strict=True)]
-        new_hi = [sel(jnp.where(b_hi, t, p), jnp.where(z_hi, t, jnp.where(z_swap, k, h)))
-                  for p, t, k, h in zip(prev, trial, keep, old_hi, strict=True)]
+        prev = (c["a_prev"], c["f_prev"], c["d_prev"])
+        lo = (c["lo"], c["f_lo"], c["d_lo"])
+        hi = (c["hi"], c["f_hi"], c["d_hi"])
 
-        done = wolfe | (~bracketing & (jnp.abs(new_hi[0] - new_lo[0])
-                                       <= 1e-14 * jnp.maximum(jnp.abs(new_hi[0]), 1e-300)))
-        phase = jnp.where(done, 2, jnp.where(bracketing & b_ext, 0, 1)).astype(jnp.int32)
+        def pick(bracket_value, zoom_value):
+            return jnp.where(bracketing, bracket_value, zoom_value)
 
-        better = armijo & (c["status"] < _LS_WOLFE) & (f_a < c["res_f"])
+        new_lo = [pick(jnp.where(far, p, t), jnp.where(far, k, t))
+                  for p, t, k in zip(prev, trial, lo, strict=True)]
+        new_hi = [pick(jnp.where(far, t, p), jnp.where(far, t, jnp.where(swap, k, h)))
+                  for p, t, k, h in zip(prev, trial, lo, hi, strict=True)]
+        # the far end's slope is known unless the trial itself became the far end
+        hi_slope = ~far & (bracketing | c["hi_slope"] | swap)
+
+        width = jnp.abs(new_hi[0] - new_lo[0])
+        done = (wolfe | (edge_next & (width <= 0.1 * jnp.abs(new_hi[0])))
+                | (~bracketing & (width <= 1e-14 * jnp.maximum(jnp.abs(new_hi[0]), 1e-300))))
+        phase = jnp.where(done, 2, jnp.where(extend, 0, 1)).astype(jnp.int32)
+
+        better = (good | passed) & (c["status"] < _LS_WOLFE) & (f_a < c["res_f"])
         take = wolfe | better
         status = jnp.where(wolfe, _LS_WOLFE, jnp.where(better, _LS_ARMIJO, c["status"]))
-        status = status.astype(jnp.int32)
+        # the best point that has its gradient: the result if the final evaluation fails
+        take_g = good & take
         return dict(
-            i=c["i"] + 1, phase=phase,
-            a_cur=jnp.where(bracketing & b_ext, 2.0 * a, c["a_cur"]),
-            a_prev=jnp.where(bracketing & b_ext, a, c["a_prev"]),
-            f_prev=jnp.where(bracketing & b_ext, f_a, c["f_prev"]),
-            d_prev=jnp.where(bracketing & b_ext, dp, c["d_prev"]),
+            i=c["i"] + 1, n_grad=c["n_grad"] + with_gradient.astype(jnp.int32),
+            phase=phase, edge=edge_next,
+            a_cur=jnp.where(extend, 2.0 * a, c["a_cur"]),
+            a_prev=jnp.where(extend, a, c["a_prev"]),
+            f_prev=jnp.where(extend, f_a, c["f_prev"]),
+            d_prev=jnp.where(extend, dp, c["d_prev"]),
             lo=new_lo[0], f_lo=new_lo[1], d_lo=new_lo[2],
-            hi=new_hi[0], f_hi=new_hi[1], d_hi=new_hi[2],
+            hi=new_hi[0], f_hi=new_hi[1], d_hi=new_hi[2], hi_slope=hi_slope,
             res_a=jnp.where(take, a, c["res_a"]), res_f=jnp.where(take, f_a, c["res_f"]),
-            res_g=jnp.where(take, g_a, c["res_g"]), status=status,
-            any_finite=c["any_finite"] | fin,
+            res_g=jnp.where(take, g_a, c["res_g"]), res_has_g=jnp.where(take, good,
+                                                                        c["res_has_g"]),
+            status=status.astype(jnp.int32),
+            g_status=jnp.where(take_g, status, c["g_status"]).astype(jnp.int32),
+            g_a=jnp.where(take_g, a, c["g_a"]), g_f=jnp.where(take_g, f_a, c["g_f"]),
+            g_g=jnp.where(take_g, g_a, c["g_g"]),
+            any_finite=c["any_finite"] | jnp.isfinite(f_a),
         )
 
-    carry = dict(i=jnp.zeros((), jnp.int32), phase=jnp.zeros((), jnp.int32),
+    fail = jnp.asarray(_LS_FAIL, jnp.int32)
+    carry = dict(i=jnp.zeros((), jnp.int32), n_grad=jnp.zeros((), jnp.int32),
+                 phase=jnp.zeros((), jnp.int32), edge=jnp.asarray(False),
                  a_cur=jnp.asarray(a0, f0.dtype), a_prev=zero, f_prev=f0, d_prev=d0,
                  lo=zero, f_lo=f0, d_lo=d0, hi=zero, f_hi=f0, d_hi=d0,
-                 res_a=zero, res_f=f0, res_g=g0, status=jnp.asarray(_LS_FAIL, jnp.int32),
-                 any_finite=jnp.asarray(False))
+                 hi_slope=jnp.asarray(True),
+                 res_a=zero, res_f=f0, res_g=g0, res_has_g=jnp.asarray(True), status=fail,
+                 g_status=fail, g_a=zero, g_f=f0, g_g=g0, any_finite=jnp.asarray(False))
     c = lax.while_loop(cond, body, carry)
-    return c["status"], c["res_a"], c["res_f"], c["res_g"], c["any_finite"]
+
+    # the point found on its loss alone: its gradient now
+    final = (c["status"] != _LS_FAIL) & ~c["res_has_g"]
+
+    def evaluate():
+        f, pullback = value_and_pullback(x + c["res_a"] * d)
+        return f, pullback()
+
+    f_r, g_r = lax.cond(final, evaluate, lambda: (c["res_f"], c["res_g"]))
+    ok = all_finite(f_r, g_r)
+    use = ~final | ok
+    wolfe_r = jnp.abs(g_r @ d) <= -_C2 * d0
+    status = jnp.where(final, jnp.where(ok, jnp.where(wolfe_r, _LS_WOLFE, _LS_ARMIJO),
+                                        c["g_status"]), c["status"]).astype(jnp.int32)
+    n = final.astype(jnp.int32)
+    return (status, jnp.where(use, c["res_a"], c["g_a"]), jnp.where(use, f_r, c["g_f"]),
+            jnp.where(use, g_r, c["g_g"]), c["any_finite"], c["i"] + n, c["n_grad"] + n)
 
 
-def _armijo_search(vg, x, f0, g0, d, a0, max_evals):
+def _armijo_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     """Backtracking line search for sufficient decrease (N&W Alg. 3.1) with safeguarded
     quadratic interpolation (new step in [0.1, 0.5] times the old one; halving after a
-    non-finite trial). Same return convention as :func:`_wolfe_search`."""
+    non-finite trial). The gradient is evaluated at the accepted point only. Same
+    arguments and return convention as :func:`_wolfe_search`."""
     d0 = g0 @ d
+    no_gradient = jnp.full_like(g0, jnp.nan)
 
     def cond(c):
         return (c["status"] == _LS_FAIL) & (c["i"] < max_evals)
 
     def body(c):
         a = c["a"]
-        f_a, g_a = vg(x + a * d)
-        fin = all_finite(f_a, g_a)
-        ok = fin & (f_a <= f0 + _C1 * a * d0)
+        f_a, pullback = value_and_pullback(x + a * d)
+        decrease = jnp.isfinite(f_a) & (f_a <= f0 + _C1 * a * d0)
+        g_a = lax.cond(decrease, pullback, lambda: no_gradient)
+        ok = decrease & all_finite(g_a)
         a_q = -d0 * a * a / (2.0 * (f_a - f0 - d0 * a))
-        a_next = jnp.where(fin & jnp.isfinite(a_q), jnp.clip(a_q, 0.1 * a, 0.5 * a), 0.5 * a)
-        return dict(i=c["i"] + 1, a=jnp.where(ok, a, a_next),
+        shrink = jnp.isfinite(f_a) & ~decrease & jnp.isfinite(a_q)
+        a_next = jnp.where(shrink, jnp.clip(a_q, 0.1 * a, 0.5 * a), 0.5 * a)
+        return dict(i=c["i"] + 1, n_grad=c["n_grad"] + decrease.astype(jnp.int32),
+                    a=jnp.where(ok, a, a_next),
                     res_f=jnp.where(ok, f_a, c["res_f"]), res_g=jnp.where(ok, g_a, c["res_g"]),
                     status=jnp.where(ok, _LS_ARMIJO, _LS_FAIL).astype(jnp.int32),
-                    any_finite=c["any_finite"] | fin)
+                    any_finite=c["any_finite"] | jnp.isfinite(f_a))
 
-    carry = dict(i=jnp.zeros((), jnp.int32), a=jnp.asarray(a0, f0.dtype), res_f=f0, res_g=g0,
+    carry = dict(i=jnp.zeros((), jnp.int32), n_grad=jnp.zeros((), jnp.int32),
+                 a=jnp.asarray(a0, f0.dtype), res_f=f0, res_g=g0,
                  status=jnp.asarray(_LS_FAIL, jnp.int32), any_finite=jnp.asarray(False))
     c = lax.while_loop(cond, body, carry)
     alpha = jnp.where(c["status"] == _LS_FAIL, 0.0, c["a"])
-    return c["status"], alpha, c["res_f"], c["res_g"], c["any_finite"]
+    return (c["status"], alpha, c["res_f"], c["res_g"], c["any_finite"], c["i"],
+            c["n_grad"])
 
 
 # ----------------------------------------------------------------------------- L-BFGS
@@ -428,6 +505,11 @@ def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memor
       accepted. The loss history is then non-increasing.
     * ``"armijo"``: backtracking for sufficient decrease only.
 
+    A trial's gradient is computed (the reverse pass of ``jax.vjp``, under ``lax.cond``)
+    only when its loss does not reject it: a trial rejected on its loss costs a forward
+    evaluation alone (with a whole-run objective, a fraction of a gradient).
+    ``History.n_values`` and ``History.n_gradients`` count both kinds.
+
     A pair with too little curvature (``s.y <= 1e-10 |s| |y|``, possible with
     ``"armijo"`` or an inexact Wolfe point) is skipped. Non-finite trial points shrink
     the step; if a line search finds no point with sufficient decrease, the run stops
@@ -447,7 +529,8 @@ def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memor
         xtol: if > 0, stop when ``|x_{k+1} - x_k| <= xtol * (xtol + |x_{k+1}|)``
             (Euclidean norms of the flattened parameters).
         line_search: ``"wolfe"`` or ``"armijo"``.
-        max_linesearch: maximum loss evaluations per line search, >= 1.
+        max_linesearch: maximum trials per line search, >= 1 (and one evaluation more
+            when the edge of a cliff in the loss was located on losses alone).
         progress: None or ``progress(iteration, loss, grad_norm)``, called on the host
             after every iteration, e.g. :data:`print_progress`.
         args: extra arguments, ``fun(params, *args)``: data (arrays, PyTrees) held fixed
@@ -479,11 +562,15 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
     n = x.size
     dtype = x.dtype
 
-    def vg(xf):
-        return jax.value_and_grad(lambda v: scalar_loss(fun(unravel(v), *args)))(xf)
+    def loss(v):
+        return scalar_loss(fun(unravel(v), *args))
+
+    def value_and_pullback(xf):  # the gradient only when the line search asks for it
+        f, vjp = jax.vjp(loss, xf)
+        return f, lambda: vjp(jnp.ones_like(f))[0]
 
     search = _wolfe_search if line_search == "wolfe" else _armijo_search
-    f0, g0 = vg(x)
+    f0, g0 = jax.value_and_grad(loss)(x)
     gn0 = jnp.linalg.norm(g0)
     ok0 = all_finite(f0, g0, gn0)  # a gradient whose norm overflows is not usable either
     reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
@@ -504,7 +591,8 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
         d = jnp.where(descent, d, -jnp.minimum(1.0, 1.0 / gn) * g)
         k = jnp.where(descent, k, 0)  # bad direction: restart from steepest descent
 
-        status, alpha, f_new, g_new, any_finite = search(vg, x, f, g, d, 1.0, max_linesearch)
+        status, alpha, f_new, g_new, any_finite, n_val, n_grad = search(
+            value_and_pullback, x, f, g, d, 1.0, max_linesearch)
         gn_new = jnp.linalg.norm(g_new)
         finite_g = jnp.isfinite(gn_new)
         ok = (status != _LS_FAIL) & finite_g
@@ -530,7 +618,8 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
         hist = record(c["hist"], it, ok, f_new, gn_new, x_new)
         out = dict(x=jnp.where(ok, x_new, x), f=jnp.where(ok, f_new, f),
                    g=jnp.where(ok, g_new, g), gn=jnp.where(ok, gn_new, gn), S=S, Y=Y, rho=rho,
-                   k=k, head=head, it=it, reason=reason, hist=hist)
+                   k=k, head=head, it=it, reason=reason, hist=hist,
+                   n_values=c["n_values"] + n_val, n_gradients=c["n_gradients"] + n_grad)
         report(progress, it, out["f"], out["gn"])
         return out
 
@@ -538,10 +627,12 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
                  Y=jnp.zeros((memory, n), dtype), rho=jnp.zeros((memory,), dtype),
                  k=jnp.zeros((), jnp.int32), head=jnp.zeros((), jnp.int32),
                  it=jnp.zeros((), jnp.int32), reason=reason0,
-                 hist=init_history(maxiter, x, f0, gn0))
+                 hist=init_history(maxiter, x, f0, gn0),
+                 n_values=jnp.ones((), jnp.int32), n_gradients=jnp.ones((), jnp.int32))
     c = lax.while_loop(cond, body, carry)
     report_final(progress, c["it"], c["f"], c["gn"])
-    history = make_history(c["hist"], unravel, c["it"], c["reason"])
+    history = make_history(c["hist"], unravel, c["it"], c["reason"], c["n_values"],
+                           c["n_gradients"])
     return OptimizeResult(params=unravel(c["x"]), loss=c["f"], grad_norm=c["gn"],
                           history=history)
 

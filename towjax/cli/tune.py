@@ -17,7 +17,9 @@ the metric keys of ``towjax paper``'s summary (paper-exact controller) and the w
 Every ``summary.json`` has ``stop_reason`` (why the optimiser stopped:
 :data:`tuning.iterations.REASONS`; ``maxiter`` for robust tuning's fixed Adam budget)
 and ``skipped_iterations`` (iterations whose update was not taken: robust tuning's
-outlier gradients; L-BFGS and Gauss-Newton skip none, a failed line search stops them).
+outlier gradients; L-BFGS and Gauss-Newton skip none, a failed line search stops them);
+the L-BFGS demos also ``evaluations``: ``values``, the whole runs the optimiser
+evaluated, and ``gradients``, how many of them with a reverse pass.
 """
 
 import argparse
@@ -146,10 +148,14 @@ def cmd_tune(args) -> int:
         extra = {"gains_before": gains_for_config(tr.before),
                  "gains_after": gains_for_config(tr.after), "tune_wall_s": tr.wall_s,
                  "iterations": tr.iterations, "smoothing_stages": list(tr.smoothing),
+                 "evaluations": {"values": tr.n_values, "gradients": tr.n_gradients},
                  "bounds": tr.bounds, "optimizer_message": tr.result.message,
                  "stop_reason": tr.result.message, "skipped_iterations": 0}
         tuned.setdefault("controller", {}).update(gains_for_config(tr.after))
         hist = tr.loss_history
+        info(f"L-BFGS: {tr.iterations} iterations, {tr.n_values} whole runs "
+             f"({tr.n_gradients} with a gradient), {tr.wall_s:.0f} s; stop: "
+             f"{tr.result.message}")
     else:  # codesign
         info("co-design of gains and main wing (L-BFGS; trim solved inside the objective)")
         cd = codesign(scenario, maxiter=args.maxiter or 20,
@@ -173,6 +179,8 @@ def cmd_tune(args) -> int:
                  "trim_after_deg": np.degrees(np.asarray(final.inputs)).tolist(),
                  "gains_after": gains_for_config(gains), "tune_wall_s": cd.wall_s,
                  "iterations": int(cd.result.history.n_iterations),
+                 "evaluations": {"values": int(cd.result.history.n_values),
+                                 "gradients": int(cd.result.history.n_gradients)},
                  "optimizer_message": cd.result.message,
                  "stop_reason": cd.result.message, "skipped_iterations": 0,
                  "codesigned": codesigned,

@@ -1,10 +1,12 @@
-"""Monte Carlo over scenarios: batches of closed-loop runs with ``vmap``, in chunks, on devices.
+"""Monte Carlo over scenarios: batches of closed-loop runs, in chunks, on devices.
 
 :func:`montecarlo` draws ``n`` scenarios from a :class:`ScenarioDistribution` (a random
 current and any parameters of the system or the control loop named by path) and runs
 each one as a whole closed-loop run (:func:`towjax.trajectory.closed_loop_run`: steady
-state, then the rollout), ``chunk`` scenarios at a time with ``jax.vmap`` inside one
-compiled program, so memory stays bounded by the chunk. It returns a
+state, then the rollout), ``chunk`` scenarios at a time inside one compiled program,
+so memory stays bounded by the chunk: on a CPU each device runs its share one
+scenario after another, on an accelerator as one ``jax.vmap`` (the ``lanes``
+argument of :func:`montecarlo`). It returns a
 :class:`MonteCarloResult`: every scenario's sampled parameters and metrics, its
 status (failed scenarios are flagged and counted, never dropped), optionally time
 series, and :func:`summarize` gives the statistics over the successful ones.
@@ -14,13 +16,13 @@ parameters and its current realisation), so the same key gives the same scenario
 whatever n, the chunk size or the number of devices, and :func:`run_scenario` reruns
 one scenario on its own.
 
-Batched Newton: the runs use :class:`~towjax.solver.NewtonOptions` with
+Batched Newton: under ``vmap`` the runs use :class:`~towjax.solver.NewtonOptions` with
 ``batch_axis`` set, so the chord Newton of each time step forms a Jacobian only when
 some member of the batch needs one, and each member's iterates are those of its own
 unbatched solve (see :class:`~towjax.solver.NewtonOptions`).
 
 Scale-out: the chunk is split over a 1-D device mesh (axis ``"scenarios"``) with
-``jax.shard_map``: each device runs ``vmap`` over its share, with no communication
+``jax.shard_map``: each device runs its share, with no communication
 inside the run. By default the mesh holds every device JAX sees, ``jax.devices()``:
 all local devices (on a CPU one per core, which towjax asks for at import: see
 :mod:`towjax._xla` and ``TOWJAX_CPU_DEVICES``) and, after

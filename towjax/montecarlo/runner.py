@@ -44,8 +44,10 @@ SERIES = ("depth", "depth_command", "pitch", "pitch_command", "roll", "top_tensi
           "bottom_tension")
 #: The series kept with ``series=True``.
 DEFAULT_SERIES = ("depth", "depth_command")
-#: Default ``vmap`` width on a CPU device (measured: docs/monte-carlo.md).
-CPU_LANES = 8
+#: Default ``vmap`` width on a CPU device: 1, each scenario unbatched, one after another
+#: (measured: docs/monte-carlo.md; a batch iterates until its slowest member, and the
+#: step is compute-bound for one scenario already).
+CPU_LANES = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +113,11 @@ def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
 
 def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, spec, lanes):
     """A device's share of a chunk: ``vmap`` over ``lanes`` scenarios at a time (the
-    groups one after another with ``lax.map``)."""
+    groups one after another with ``lax.map``); one lane is the unbatched run of each
+    scenario in turn (no ``vmap``: each scenario's Newton iterations are its own)."""
+    if lanes == 1:
+        one = partial(_run_one, system, loop, inputs, distribution, options, scheme, spec=spec)
+        return jax.lax.map(lambda tk: one(*tk), (thetas, keys))
     opts = dataclasses.replace(options, batch_axis=BATCH_AXIS)
     one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
     vmapped = jax.vmap(one, axis_name=BATCH_AXIS)
@@ -196,10 +202,12 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
             one host, no more than ``min(n, chunk)`` of them); a single device runs
             without ``shard_map``.
         lanes: scenarios per ``vmap`` on a device: a device's share of the chunk runs
-            as groups of ``lanes`` one after another (``lax.map``). Default: 8 on a CPU
-            (wider batches lose: the batch iterates as long as its slowest member, and
-            the working set outgrows the caches; docs/monte-carlo.md), the whole share
-            on an accelerator. The chunk is rounded up to a multiple of devices x lanes.
+            as groups of ``lanes`` one after another (``lax.map``); 1 runs each
+            scenario unbatched, without ``vmap``. Default: 1 on a CPU (a batch iterates
+            as long as its slowest member, and one scenario's step is compute-bound
+            already: at N = 100 one lane runs 1.6x the scenarios per second of four and
+            compiles in 0.7x the time; docs/monte-carlo.md), the whole share on an
+            accelerator. The chunk is rounded up to a multiple of devices x lanes.
         progress: a progress bar over chunks on stderr.
     """
     n = _check_int("n", n, 1)
