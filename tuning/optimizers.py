@@ -304,18 +304,21 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     end's loss. A non-finite loss or gradient counts as "too far".
 
     When a trial below the low end still descends too steeply for the curvature
-    condition against a far end rejected on its loss — the loss falls up to the edge of
-    a cliff, and no Wolfe point lies before it — the edge is located by bisection on
-    losses alone, until the bracket is within 10 % of its far end; the lowest such
-    point is then evaluated once more, with its gradient. When no strong-Wolfe point is
-    found the best point with sufficient decrease is returned (status ``_LS_ARMIJO``),
-    if any.
+    condition against a far end rejected on its loss — the loss falls almost linearly
+    up to a wall: the edge of a cliff, where no Wolfe point lies before it, or a very
+    steep smooth rise — the wall is located by bisection on losses alone, until the
+    bracket is within 10 % of its far end; the lowest such point is then evaluated once
+    more, with its gradient. (Against a smooth rise this may end past the minimiser,
+    with sufficient decrease but without the curvature condition: status
+    ``_LS_ARMIJO``.) When no strong-Wolfe point is found the best point with
+    sufficient decrease is returned (status ``_LS_ARMIJO``), if any.
 
     Returns:
         ``(status, alpha, f, g, any_finite, n_values, n_gradients)``: status code, step,
         loss and gradient at ``x + alpha d`` (``f0``, ``g0`` when status is
-        ``_LS_FAIL``), whether any trial's loss was finite, and the numbers of loss and
-        of gradient evaluations.
+        ``_LS_FAIL``), whether any trial's loss was finite (a search whose losses were
+        finite fails as "line search failed", not "non-finite"), and the numbers of
+        loss and of gradient evaluations.
     """
     d0 = g0 @ d
     zero = jnp.zeros_like(f0)
@@ -412,7 +415,7 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
         return f, pullback()
 
     f_r, g_r = lax.cond(final, evaluate, lambda: (c["res_f"], c["res_g"]))
-    ok = all_finite(f_r, g_r)
+    ok = all_finite(f_r, g_r, jnp.linalg.norm(g_r))  # an overflowing norm is no gradient
     use = ~final | ok
     wolfe_r = jnp.abs(g_r @ d) <= -_C2 * d0
     status = jnp.where(final, jnp.where(ok, jnp.where(wolfe_r, _LS_WOLFE, _LS_ARMIJO),

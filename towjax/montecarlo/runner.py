@@ -116,7 +116,8 @@ def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, sp
     groups one after another with ``lax.map``); one lane is the unbatched run of each
     scenario in turn (no ``vmap``: each scenario's Newton iterations are its own)."""
     if lanes == 1:
-        one = partial(_run_one, system, loop, inputs, distribution, options, scheme, spec=spec)
+        opts = dataclasses.replace(options, batch_axis=None)  # no vmap axis to name
+        one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
         return jax.lax.map(lambda tk: one(*tk), (thetas, keys))
     opts = dataclasses.replace(options, batch_axis=BATCH_AXIS)
     one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
@@ -189,7 +190,8 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
         samples: ``{name: (n,) values}`` used instead of the drawn values of those
             parameters (e.g. to rerun given cases); names as in the result.
         dt, t_end, output_interval: s (Python floats). t_from: metrics window start, s.
-        scheme, options: time scheme and Newton options (``batch_axis`` is set here).
+        scheme, options: time scheme and Newton options (``batch_axis`` is set here:
+            the vmap axis with lanes > 1, none with one lane).
         seabed_depth: m: report the minimum clearance under the body to it.
         limit: deflection limit, rad: report the fraction of time at it.
         chunk: scenarios per compiled batch (rounded up to a multiple of the number of
