@@ -16,12 +16,13 @@ as many as fill 3 s, whichever is more):
   member at every iteration);
 - ``montecarlo B``: :func:`towjax.montecarlo.montecarlo` with ``chunk = n = B`` on one
   CPU device (``TOWJAX_CPU_DEVICES=1``) for B = 1, 8, 32, 128 (``batch_axis`` set:
-  a Jacobian only for a member that needs one), ``vmap`` over the default 8 lanes
-  (B = 32: four groups of 8 one after another), and B = 32, 128 as one ``vmap`` of
-  all B ("pure vmap");
+  a Jacobian only for a member that needs one) at the CPU default of one lane (each
+  scenario unbatched, one after another: ``lax.map``), B = 32 in ``vmap`` groups of
+  8 lanes ("8 lanes": four groups one after another), and B = 32, 128 as one ``vmap``
+  of all B ("pure vmap");
 - ``K devices B``: the same with towjax's default of one CPU device per core (K, in
-  a subprocess each): ``shard_map`` over K devices, B/K scenarios each, in groups
-  of 8. This is what ``towjax.montecarlo`` does by default on a K-core machine.
+  a subprocess each): ``shard_map`` over K devices, B/K scenarios each, one after
+  another. This is what ``towjax.montecarlo`` does by default on a K-core machine.
 
 Throughput is scenario-steps per second of run time (after compile); the memory is
 XLA's estimate of the compiled chunk's buffers (arguments, outputs, temporaries) per
@@ -83,7 +84,8 @@ def bench_montecarlo(b: int, n_segments: int, t_end: float, repeat: int,
     steps = res.info["steps_per_scenario"]
     run_s = min(runs)
     lanes = res.info["lanes"]
-    return dict(case=f"montecarlo B={b}" + (" (pure vmap)" if lanes == b and b > 8 else ""),
+    label = "" if lanes == 1 else " (pure vmap)" if lanes == b else f" ({lanes} lanes)"
+    return dict(case=f"montecarlo B={b}{label}",
                 batch=b, lanes=lanes, devices=res.info["n_devices"],
                 compile_s=res.info["compile_s"], run_s=run_s,
                 scenario_steps_per_s=b * steps / run_s,
@@ -188,6 +190,7 @@ def main(argv=None) -> int:
         rows.append(_spawn("select", 8, args))
     for b in (1, 8, 32) if args.quick else (1, 8, 32, 128):
         rows.append(_spawn("montecarlo", b, args))
+    rows.append(_spawn("montecarlo", 32, args, lanes=8))
     for b in () if args.quick else (32, 128):
         rows.append(_spawn("montecarlo", b, args, lanes=b))
     cores = _cores()
