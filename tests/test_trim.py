@@ -3,11 +3,12 @@
 import math
 
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from towjax import presets
 from towjax.errors import ConvergenceError
-from towjax.trim import trim
+from towjax.trim import _JACOBIANS, trim
 from tuning import paths
 
 
@@ -23,3 +24,16 @@ def test_trim_out_of_reach_raises_a_convergence_error():
                                   "terminal.fins[0].span": fin.span * r})
     with pytest.raises(ConvergenceError, match="out of reach"):
         trim(small, 253.6, 0.0, guess=jnp.deg2rad(jnp.array([7.0, 0.4])))
+
+    # A wing resized by path is the same program: the trim of a 90 % wing reuses what
+    # the call above compiled (paths.assign keeps the preset's Python floats floats)
+    r = math.sqrt(0.9)
+    resized = paths.assign(system, {"terminal.fins[0].chord": fin.chord * r,
+                                    "terminal.fins[0].span": fin.span * r})
+    assert isinstance(resized.terminal.fins[0].chord, float)
+    sizes = [f._cache_size() for f in _JACOBIANS.values()]
+    deflections, outputs = trim(resized, 253.6, 0.0,
+                                guess=jnp.deg2rad(jnp.array([7.0, 0.4])))
+    assert [f._cache_size() for f in _JACOBIANS.values()] == sizes
+    np.testing.assert_allclose(outputs[:2], [253.6, 0.0], atol=1e-4)
+    assert float(deflections[0]) > math.radians(7.0)  # a smaller wing needs more

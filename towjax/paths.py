@@ -23,6 +23,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from towjax.checks import must_trace
 from towjax.errors import ConfigError
 
 __all__ = ["assign", "get", "parse", "select"]
@@ -125,7 +126,10 @@ def assign(tree: Any, values: Mapping[str, Any], *, broadcast: bool = False) -> 
     """A copy of ``tree`` with each ``values[path]`` written at its path (traceable).
 
     A value must have the shape of the leaf it replaces, or, with ``broadcast``,
-    broadcast to it (a scalar drawn for every entry of an array leaf)."""
+    broadcast to it (a scalar drawn for every entry of an array leaf). Values are
+    written as float arrays, except that a concrete value for a leaf that is a Python
+    float stays a Python float (so the new tree has the old one's argument signature
+    and reuses its compiled programs: a trim of a resized wing, say)."""
     for p, v in values.items():
         old = get(tree, p)
         v = jnp.asarray(v, dtype=float)
@@ -134,5 +138,10 @@ def assign(tree: Any, values: Mapping[str, Any], *, broadcast: bool = False) -> 
         if jnp.shape(v) != jnp.shape(old):
             raise _error(p, f"a value of shape {jnp.shape(v)} for a leaf of shape "
                          f"{jnp.shape(old)}")
+        if isinstance(old, float) and not must_trace(v):
+            # a Python float stays one: a strong array where the tree had a (weakly
+            # typed) float is another argument signature, and every compiled program
+            # taking the tree (a trim's, a steady state's) would compile again
+            v = float(v)
         tree = _replace(tree, parse(p), v, p)
     return tree
