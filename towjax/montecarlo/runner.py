@@ -115,12 +115,11 @@ def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, sp
     """A device's share of a chunk: ``vmap`` over ``lanes`` scenarios at a time (the
     groups one after another with ``lax.map``); one lane is the unbatched run of each
     scenario in turn (no ``vmap``: each scenario's Newton iterations are its own)."""
-    if lanes == 1:
-        opts = dataclasses.replace(options, batch_axis=None)  # no vmap axis to name
-        one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
-        return jax.lax.map(lambda tk: one(*tk), (thetas, keys))
-    opts = dataclasses.replace(options, batch_axis=BATCH_AXIS)
+    # one lane has no vmap axis to name
+    opts = dataclasses.replace(options, batch_axis=None if lanes == 1 else BATCH_AXIS)
     one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
+    if lanes == 1:
+        return jax.lax.map(lambda tk: one(*tk), (thetas, keys))
     vmapped = jax.vmap(one, axis_name=BATCH_AXIS)
     m = keys.shape[0]
     if lanes >= m:
