@@ -25,11 +25,13 @@ PROBE = ("import json, warnings, jax\n"
          "'warnings': [str(x.message) for x in w]}))")
 
 RUN = ("import json, towjax as tj\n"
+       "from towjax import _executables\n"
        "from conftest import sphere_system\n"
        "system = sphere_system(6)\n"
        "ss = tj.steady_state(system)\n"
        "res = tj.simulate(system, ss, dt=0.1, t_end=1.0)\n"
-       "print(json.dumps({'top': float(res.y[-1, -1, 0])}))")
+       "print(json.dumps({'top': float(res.y[-1, -1, 0]).hex(), "
+       "'stats': _executables.STATS}))")
 
 CLEAN = ("TOWJAX_CACHE_DIR", "XDG_CACHE_HOME", "JAX_COMPILATION_CACHE_DIR")
 
@@ -85,10 +87,40 @@ def test_second_process_reads_the_programs_the_first_wrote(tmp_path):
     env = dict(TOWJAX_CACHE_DIR=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     first = _python(RUN, **env)
     written = _entries(cache)
-    assert any("run_segment" in f for f in written), written  # the run itself was stored
+    # the top-level programs (the run among them) as executables, the rest by JAX
+    assert len([f for f in written if f.endswith(".exe")]) == first["stats"]["compiled"]
+    assert any(f.endswith("-cache") for f in written), written
     second = _python(RUN, **env)
     assert _entries(cache) == written  # every program was found: nothing new compiled
-    assert second == first
+    assert second["top"] == first["top"]  # to the bit
+    # The top-level programs (shooting guess, polish, current check, run segment) were
+    # compiled by the first process and loaded by the second without tracing.
+    assert first["stats"]["compiled"] >= 4 and first["stats"]["disk"] == 0
+    assert second["stats"] == {**first["stats"], "disk": first["stats"]["compiled"], "compiled": 0}
+
+
+EDITED = ("from towjax import _executables\n"
+          "_executables._towjax_digest = lambda: 'an edited towjax'\n" + RUN)
+
+
+def test_executables_are_rebuilt_for_edited_sources_and_damaged_files(tmp_path):
+    """An edit of towjax (another source digest) compiles every program again, and
+    what it stores loads (JAX's own cache holds the same programs then: what JAX
+    loads from it does not serialise whole, so the stored ones are compiled afresh);
+    a damaged file is compiled again (not loaded, no crash) with the same result."""
+    env = dict(TOWJAX_CACHE_DIR=str(cache := tmp_path / "cache"))
+    first = _python(RUN, **env)
+    edited = _python(EDITED, **env)
+    assert edited["stats"]["disk"] == 0 and edited["stats"]["compiled"] >= 4
+    loaded = _python(EDITED, **env)
+    assert loaded["stats"]["disk"] == edited["stats"]["compiled"]
+    assert loaded["top"] == edited["top"] == first["top"]
+    files = sorted(cache.rglob("*.exe"))
+    assert len(files) == 2 * first["stats"]["compiled"]
+    for f in files:
+        f.write_bytes(f.read_bytes()[:100])
+    again = _python(RUN, **env)
+    assert again["stats"]["disk"] == 0 and again["top"] == first["top"]
 
 
 def test_cache_command_reports_and_clears(tmp_path):

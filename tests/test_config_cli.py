@@ -514,7 +514,8 @@ def test_no_module_imports_another_modules_private_names():
 #: the ones below only (names are module paths or package prefixes).
 LAYERS = (
     ("base", ("towjax.errors", "towjax.status", "towjax.checks", "towjax.paths",
-              "towjax.progress", "towjax._xla", "towjax._cache", "towjax._version")),
+              "towjax.progress", "towjax._xla", "towjax._cache", "towjax._executables",
+              "towjax._version")),
     ("numerics", ("towjax.linalg", "towjax.solver")),
     ("physics", ("towjax.frames", "towjax.water", "towjax.schedules", "towjax.cable",
                  "towjax.terminals", "towjax.hydrodynamics", "towjax.vehicle",

@@ -20,9 +20,10 @@ from pathlib import Path
 #: Values of ``TOWJAX_CACHE_DIR`` that disable the cache.
 OFF = ("off", "0", "none", "false", "no")
 
-#: Programs that compile faster than this (s) are not written (JAX's default is 1 s;
-#: a towjax command also compiles a handful of small helpers of 0.2-1 s each).
-MIN_COMPILE_SECONDS = 0.2
+#: Programs that compile faster than this (s) are not written. JAX's default is 1 s;
+#: a towjax command also compiles ~100 small programs of eager operations (set-up,
+#: summaries) of 0.01-0.2 s each, 2-3 s in all, which load faster than they compile.
+MIN_COMPILE_SECONDS = 0.0
 
 
 def cache_dir() -> Path | None:

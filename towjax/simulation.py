@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from towjax import linalg
+from towjax import _executables, linalg
 from towjax._xla import RUN_COMPILE_OPTIONS, outer_loop_boundary
 from towjax.errors import RunInterrupted
 from towjax.linalg import BlockFactor
@@ -245,8 +245,8 @@ def _run_segment(system: TowSystem, state0: State, scales: Scales, dt: Array,
                     n_out, every, n_valid=n_valid)
 
 
-_run = jax.jit(_run_segment, static_argnames=("scheme", "n_out", "every"),
-               compiler_options=RUN_COMPILE_OPTIONS)
+# compiled with RUN_COMPILE_OPTIONS by _compiled_run
+_run = jax.jit(_run_segment, static_argnames=("scheme", "n_out", "every"))
 
 #: Steps in one compiled segment of a :func:`simulate` run. Between segments Python
 #: draws the progress bar and sees Ctrl-C, so this bounds how long an interrupt
@@ -262,31 +262,31 @@ def segment_outputs(n_out: int, every: int) -> int:
     return max(1, SEGMENT_STEPS // every)
 
 
-#: Compiled runs of this process, by the structure and shapes of their arguments.
-_COMPILED: dict = {}
-
-
 def _compiled_run(args: tuple, kw: dict):
-    """The compiled segment (:func:`_run_segment`) for ``args`` (compiled once per process
-    for each structure and set of shapes; across processes the persistent compilation cache
-    serves it), a placeholder carry for its first call, and the seconds its compilation
-    took here (0 when reused)."""
-    leaves, treedef = jax.tree_util.tree_flatten(args)
-    sig = (tuple(sorted(kw.items())), treedef,
-           tuple((jnp.shape(x), jnp.result_type(x), bool(getattr(x, "weak_type", False)))
-                 for x in leaves))
-    hit = _COMPILED.get(sig)
-    if hit is not None:
-        return (*hit, 0.0)
+    """The compiled segment (:func:`_run_segment`) for ``args``, a placeholder carry for
+    its first call, and the seconds its compilation (or loading) took here (0 when
+    reused). Compiled once per process for each structure and set of shapes, and kept
+    on disk under a key of those (:mod:`towjax._executables`: a second process loads
+    it, and the carry's shapes, without tracing)."""
     t0 = _time.perf_counter()
-    system, state0, scales, dt, inputs, _, loop = args
-    shapes = jax.eval_shape(lambda s, x0, sc, h, u, lp: _start(prepared(s), x0, sc, h, u, lp,
-                                                               kw["scheme"]),
-                            system, state0, scales, dt, inputs, loop)
-    carry = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
-    compiled = _run.lower(*args, carry, jnp.int32(0), jnp.int32(1), **kw).compile()
-    _COMPILED[sig] = (compiled, carry)
-    return compiled, carry, _time.perf_counter() - t0
+
+    def build():
+        system, state0, scales, dt, inputs, _, loop = args
+        shapes = jax.eval_shape(lambda s, x0, sc, h, u, lp: _start(prepared(s), x0, sc, h, u,
+                                                                   lp, kw["scheme"]),
+                                system, state0, scales, dt, inputs, loop)
+        leaves, treedef = jax.tree_util.tree_flatten(shapes)
+        carry = (treedef, [(a.shape, np.dtype(a.dtype).str) for a in leaves])
+        return _run.lower(*args, _zeros(carry), jnp.int32(0), jnp.int32(1), **kw), carry
+
+    compiled, carry, how = _executables.compiled_call(
+        "towjax.simulation._run_segment", args, kw, build, compiler_options=RUN_COMPILE_OPTIONS)
+    return compiled, _zeros(carry), 0.0 if how == "memory" else _time.perf_counter() - t0
+
+
+def _zeros(carry: tuple):
+    treedef, leaves = carry
+    return treedef.unflatten([jnp.zeros(shape, dtype) for shape, dtype in leaves])
 
 
 def _frozen(last: tuple, n: int, every: int, dt: float) -> tuple:

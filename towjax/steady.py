@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
+from towjax._executables import kept
 from towjax.cable import cable_residual
 from towjax.checks import must_trace
 from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError, TowjaxError
@@ -122,7 +123,7 @@ def _context(system: TowSystem, scheme: Scheme, old: State, inputs: Array) -> St
         known=no_known_levels(system, old))
 
 
-@partial(jax.jit, static_argnames=("scheme",))
+@kept(static_argnames=("scheme",))
 def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, scheme: Scheme,
            options: NewtonOptions):
     """Newton on the discrete steady equations from ``guess``; returns (state, result)."""
@@ -168,7 +169,7 @@ def _guess(system: TowSystem, rel: Array, z: Array) -> tuple[State, Scales]:
     return state, scales
 
 
-@jax.jit
+@kept
 def _first_guess(system: TowSystem, body_position: Array, inputs: Array):
     """One shooting pass and the guess it gives, as one compiled program; also how far
     the body moved (m) and the smallest tension on the way (N)."""
@@ -181,7 +182,7 @@ def _first_guess(system: TowSystem, body_position: Array, inputs: Array):
     return state, scales, new_body, moved, T0, j, t_min
 
 
-@jax.jit
+@kept
 def _current_change(system: TowSystem, a: Array, b: Array) -> Array:
     """max |current(a) - current(b)| over node positions a, b (N+1, 3), m/s, at t = 0."""
     def at(p):

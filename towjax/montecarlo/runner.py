@@ -17,8 +17,8 @@ from jax import Array
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from towjax import _executables, paths
 from towjax import metrics as _metrics
-from towjax import paths
 from towjax._xla import RUN_COMPILE_OPTIONS
 from towjax.errors import ConfigError
 from towjax.montecarlo.distributions import (
@@ -129,9 +129,6 @@ def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, sp
     return jax.tree_util.tree_map(lambda a: a.reshape(m, *a.shape[2:]), out)
 
 
-_COMPILED: dict = {}
-
-
 def _strong(tree):
     """Every numeric leaf as a strongly typed array (Python floats are weakly typed: a
     program compiled for one would reject the other)."""
@@ -145,22 +142,27 @@ def _strong(tree):
 
 
 def _compiled(spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple):
-    """The compiled chunk program for ``spec``, ``mesh`` and these argument shapes (cached)."""
-    leaves, treedef = jax.tree_util.tree_flatten(args)
-    sig = (spec, mesh, lanes, treedef, tuple((jnp.shape(x), jnp.result_type(x),
-                                       bool(getattr(x, "weak_type", False))) for x in leaves))
-    hit = _COMPILED.get(sig)
-    if hit is not None:
-        return hit, 0.0
-    fn = partial(_batch, spec=spec, lanes=lanes)
-    if mesh is not None:
-        rep = P()
-        fn = jax.shard_map(fn, mesh=mesh, in_specs=(rep,) * 6 + (P(MESH_AXIS), P(MESH_AXIS)),
-                           out_specs=P(MESH_AXIS), check_vma=False)
+    """The compiled chunk program for ``spec``, ``mesh`` and these argument shapes:
+    compiled once per process, and kept on disk under a key of those
+    (:mod:`towjax._executables`: a second process loads it without tracing)."""
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile(RUN_COMPILE_OPTIONS)
-    _COMPILED[sig] = compiled
-    return compiled, time.perf_counter() - t0
+
+    def build():
+        fn = partial(_batch, spec=spec, lanes=lanes)
+        if mesh is not None:
+            rep = P()
+            fn = jax.shard_map(fn, mesh=mesh, in_specs=(rep,) * 6 + (P(MESH_AXIS), P(MESH_AXIS)),
+                               out_specs=P(MESH_AXIS), check_vma=False)
+        return jax.jit(fn).lower(*args), None
+
+    compiled, _, how = _executables.compiled_call(
+        "towjax.montecarlo.runner._batch", args,
+        # the mesh by its axes (its devices are the program's devices, below)
+        dict(spec=spec, mesh=None if mesh is None else (mesh.axis_names, mesh.devices.shape),
+             lanes=lanes), build,
+        devices=None if mesh is None else list(mesh.devices.flat),
+        compiler_options=RUN_COMPILE_OPTIONS)
+    return compiled, 0.0 if how == "memory" else time.perf_counter() - t0
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:

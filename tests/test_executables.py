@@ -1,0 +1,100 @@
+"""The key of a compiled program kept on disk (towjax._executables): what it holds.
+
+A hit is loaded and run without tracing, so the key must change with everything that
+makes the program: argument shapes, dtypes and weak types, PyTree structure and
+static fields, static arguments, and the source of any PyTree node type defined
+outside towjax (docs/user-guide.md, "Compilation cache"). Loading across processes
+is checked in tests/test_cache.py.
+"""
+
+import dataclasses
+import importlib.util
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from towjax import _executables
+from towjax._executables import _key, kept
+
+
+def _module_from(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+USER_NODE = '''
+import dataclasses, jax
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Gust:
+    speed: float
+    period: float = dataclasses.field(metadata=dict(static=True), default=1.0)
+
+    def velocity(self, t):
+        return self.speed * t
+'''
+
+
+def test_key_changes_with_shapes_dtypes_structure_and_statics():
+    base = _key("f", "", ((jnp.zeros(3),), {}), {"n": 2})[0]
+    assert _key("f", "", ((jnp.zeros(3),), {}), {"n": 2})[0] == base
+    for other in [_key("f", "", ((jnp.zeros(4),), {}), {"n": 2}),
+                  _key("f", "", ((jnp.zeros(3, jnp.int32),), {}), {"n": 2}),
+                  _key("f", "", ((jnp.zeros(3), 1.0), {}), {"n": 2}),
+                  _key("f", "", (((jnp.zeros(3),),), {}), {"n": 2}),
+                  _key("f", "", ((jnp.zeros(3),), {}), {"n": 3}),
+                  _key("g", "", ((jnp.zeros(3),), {}), {"n": 2}),
+                  _key("f", "opt", ((jnp.zeros(3),), {}), {"n": 2})]:
+        assert other[0] != base
+    # a Python float is weakly typed, an array of it is not: different programs
+    assert _key("f", "", ((1.0,), {}), {})[0] != _key("f", "", ((jnp.asarray(1.0),), {}), {})[0]
+
+
+def test_key_follows_the_source_of_a_users_node_type(tmp_path):
+    path = tmp_path / "user_gust.py"
+    path.write_text(USER_NODE)
+    gust = _module_from(path, "user_gust").Gust(2.0)
+    key, _, persistent = _key("f", "", ((gust,), {}), {})
+    assert persistent
+    # a static field is part of the structure
+    assert _key("f", "", ((dataclasses.replace(gust, period=2.0),), {}), {})[0] != key
+    path.write_text(USER_NODE.replace("self.speed * t", "self.speed * t * t"))
+    _executables._file_digest.cache_clear()
+    edited = _module_from(path, "user_gust").Gust(2.0)
+    assert _key("f", "", ((edited,), {}), {})[0] != key
+    del sys.modules["user_gust"]
+
+
+def test_code_without_a_source_file_stays_in_memory():
+    namespace: dict = {"__name__": "notebook_cell"}
+    exec(USER_NODE, namespace)  # noqa: S102 (a class defined in a notebook has no file)
+    assert not _key("f", "", ((namespace["Gust"](1.0),), {}), {})[2]
+    assert not _key("f", "", ((), {}), {"fn": _module_from})[2]  # a function's code
+    assert not _key("f", "", ((), {}), {"fn": lambda x: x})[2]
+
+
+@kept(static_argnames=("power",))
+def _scaled(x, gain, power: int):
+    return gain * x**power
+
+
+def test_kept_function_concrete_traced_and_differentiated():
+    x = jnp.linspace(0.0, 1.0, 5)
+    before = dict(_executables.STATS)
+    np.testing.assert_array_equal(_scaled(x, 2.0, power=3), 2.0 * x**3)
+    np.testing.assert_array_equal(_scaled(x, 3.0, 3), 3.0 * x**3)  # static by position
+    served = {k: _executables.STATS[k] - before[k] for k in before}
+    assert served["compiled"] + served["disk"] == 1 and served["memory"] == 1
+    # inside jit and grad: the plain jax.jit path (no concrete arguments)
+    g = jax.grad(lambda a: jnp.sum(_scaled(x, a, power=2)))(1.5)
+    assert float(g) == pytest.approx(float(jnp.sum(x**2)), rel=1e-15)
+    np.testing.assert_allclose(jax.jit(lambda a: _scaled(x, a, 2))(1.5), 1.5 * x**2, rtol=1e-15)
+    with pytest.raises(TypeError):
+        _scaled(x, 1.0)  # the static argument is required, as for jax.jit

@@ -1,0 +1,313 @@
+"""Compiled programs kept on disk under a key of the call's structure: no tracing on a hit.
+
+JAX's persistent compilation cache (:mod:`towjax._cache`) keys a program by its
+lowered HLO, so a second identical command still traces and lowers every program
+(about 2 s of a cached ``towjax paper``, 2 s of a cached ``towjax steady``) only to
+find the key. The top-level programs of towjax (the run segment, the steady polish
+and first guess, the Monte Carlo chunk) are functions of their arguments alone, so a
+key can be made from
+what determines their program without tracing: the towjax sources, the JAX
+version, the XLA options, the devices, the static arguments and the structure and
+shapes of the dynamic ones. An executable found under that key is loaded
+(``jax.experimental.serialize_executable``) and called directly (docs/user-guide.md,
+"Compilation cache").
+
+What keeps a hit the right program:
+
+- the key holds a digest of every towjax source file, and of the source file of
+  every PyTree node type (or static argument type) defined outside towjax, so an
+  edited model, class or script compiles again; a type with no source file (defined
+  in a notebook or at the interactive prompt), or a static argument whose ``repr``
+  names an object's address, keeps the executable in this process only;
+- the stored argument structure (PyTree definition, with its static fields) and the
+  static arguments are compared for equality with the call's before the executable
+  is used; anything that does not load or match is compiled again.
+
+Traced calls (inside a user's ``jit``, ``grad`` or ``vmap``) go through ``jax.jit``
+unchanged, and with the cache off (``TOWJAX_CACHE_DIR=off``) executables are kept in
+memory for the process only. A stored program is compiled without JAX's cache (what
+JAX loads from it does not serialise whole), and LAPACK is initialised before the
+first load (lowering does that otherwise).
+"""
+
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import inspect
+import os
+import pickle
+import sys
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from towjax.checks import must_trace
+
+#: Subdirectory of the compilation cache directory that holds the executables.
+SUBDIR = "towjax-executables"
+
+#: Files kept at most; the oldest (by last use) are removed beyond it.
+MAX_FILES = 200
+
+#: Calls served, by how (``memory``, ``disk``, ``compiled``): for tests and benchmarks.
+STATS = {"memory": 0, "disk": 0, "compiled": 0}
+
+_MEMORY: dict = {}
+_PACKAGE = Path(__file__).resolve().parent
+
+
+@functools.cache
+def _file_digest(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@functools.cache
+def _towjax_digest() -> str:
+    h = hashlib.sha256()
+    for p in sorted(_PACKAGE.rglob("*.py")):
+        h.update(str(p.relative_to(_PACKAGE)).encode())
+        h.update(_file_digest(str(p)).encode())
+    return h.hexdigest()
+
+
+def _type_digest(tp: type) -> str | None:
+    """The source digest of a type defined outside towjax ('' for towjax, JAX, NumPy
+    and builtin types), or None when its source is unknown (no file)."""
+    if tp is _Opaque:
+        return None
+    module = getattr(tp, "__module__", "") or ""
+    root = module.split(".")[0]
+    if root in ("towjax", "jax", "jaxlib", "numpy", "builtins", "collections", "types"):
+        return ""
+    mod = sys.modules.get(module)
+    path = getattr(mod, "__file__", None)
+    if not path or not os.path.isfile(path):
+        return None
+    return _file_digest(path)
+
+
+def _node_types(treedef, out: set) -> None:
+    data = treedef.node_data()
+    if data is not None:
+        out.add(data[0])
+    for child in treedef.children():
+        _node_types(child, out)
+
+
+class _Opaque:
+    """Stands for a static value whose code the key cannot name (a function)."""
+
+
+def _value_types(value, out: set, depth: int = 0) -> None:
+    """The types in a static value, into dataclasses, sequences, dicts and partials
+    (their code is part of the program)."""
+    if inspect.isroutine(value) and not isinstance(value, type):
+        out.add(_Opaque)  # a function's code is not in the key: this process only
+        return
+    out.add(type(value))
+    if depth > 8:
+        return
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        children = [getattr(value, f.name) for f in dataclasses.fields(value)]
+    elif isinstance(value, (tuple, list, frozenset, set)):
+        children = list(value)
+    elif isinstance(value, dict):
+        children = [*value.keys(), *value.values()]
+    elif isinstance(value, functools.partial):
+        children = [value.func, *value.args, *value.keywords.values()]
+    else:
+        children = []
+    for child in children:
+        _value_types(child, out, depth + 1)
+
+
+def _config() -> tuple:
+    c = jax.config
+    devices = jax.devices()
+    return (jax.__version__, getattr(jax.lib, "__version__", ""), os.environ.get("XLA_FLAGS", ""),
+            c.jax_enable_x64, str(c.jax_default_matmul_precision), str(c.jax_default_device),
+            c.jax_numpy_rank_promotion, devices[0].platform, len(devices),
+            getattr(devices[0], "device_kind", ""))
+
+
+def _directory() -> Path | None:
+    where = jax.config.jax_compilation_cache_dir
+    return Path(where) / SUBDIR if where else None
+
+
+def _leaf_signature(x) -> tuple:
+    if isinstance(x, (bool, int, float, complex)):  # Python scalars: weakly typed
+        return (type(x).__name__,)
+    return (tuple(np.shape(x)), str(jax.numpy.result_type(x)),
+            bool(getattr(x, "weak_type", False)))
+
+
+def _key(name: str, options: str, dynamic, static: dict) -> tuple[str, tuple, bool]:
+    """(hex key, the dynamic arguments' flattening, whether the key may go to disk)."""
+    leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+    types: set = set()
+    _node_types(treedef, types)
+    static_repr = repr(sorted(static.items()))
+    _value_types(static, types)
+    digests = [_type_digest(t) for t in types]
+    persistent = None not in digests and " at 0x" not in static_repr
+    h = hashlib.sha256()
+    for part in (name, options, _towjax_digest(), repr(_config()), static_repr, str(treedef),
+                 repr([_leaf_signature(x) for x in leaves]),
+                 repr(sorted(d for d in digests if d))):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest(), (leaves, treedef), persistent
+
+
+@functools.cache
+def _runtime_ready() -> None:
+    """Initialise jaxlib's LAPACK kernels, which lowering a LAPACK operation does
+    lazily: an executable loaded in a process that has lowered none segfaults in
+    its first LAPACK call (the Jacobian's LU)."""
+    try:
+        from jaxlib import lapack
+
+        lapack.prepare_lapack_call("getrf_ffi", np.dtype(np.float64))
+    except Exception:  # another jaxlib layout: lower one LU, which initialises it
+        import jax.numpy as jnp
+
+        jax.jit(jax.scipy.linalg.lu_factor).lower(jnp.eye(2))
+
+
+def _load(path: Path, treedef, static: dict, devices: list):
+    from jax.experimental import serialize_executable
+
+    _runtime_ready()
+    with open(path, "rb") as f:
+        payload, in_tree, out_tree, stored_treedef, stored_static, extra = pickle.load(f)
+    if stored_treedef != treedef or stored_static != static:
+        return None
+    compiled = serialize_executable.deserialize_and_load(
+        payload, in_tree, out_tree, execution_devices=devices)
+    os.utime(path)  # last use, for the eviction below
+    return compiled, extra
+
+
+def _store(path: Path, compiled, treedef, static: dict, extra) -> None:
+    from jax.experimental import serialize_executable
+
+    if getattr(getattr(compiled._executable, "_unloaded_executable", None), "host_callbacks",
+               None):
+        return  # Python callbacks do not survive the process: memory only
+    payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    blob = pickle.dumps((payload, in_tree, out_tree, treedef, static, extra))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_bytes(blob)
+    os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
+    files = sorted(path.parent.glob("*.exe"), key=lambda p: p.stat().st_mtime)
+    for old in files[:-MAX_FILES]:
+        old.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _without_jax_cache():
+    """JAX's persistent cache off for one compilation that is to be stored: an
+    executable JAX loaded from its cache serialises without its kernels (loaded again,
+    it fails with "Function ... fusion not found"), so a stored one is compiled."""
+    from jax.experimental.compilation_cache import compilation_cache
+
+    enabled = jax.config.jax_enable_compilation_cache
+    compilation_cache.reset_cache()  # JAX decides once whether to use its cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", enabled)
+        compilation_cache.reset_cache()
+
+
+def compiled_call(name: str, key_args, static: dict, build, *, devices: list | None = None,
+                  compiler_options: dict | None = None):
+    """A compiled program for a concrete call: from this process's memory, from disk,
+    or built (then stored).
+
+    The key is made from ``name`` (the program's module and function), ``key_args`` (a
+    PyTree of the concrete arguments that, with ``static``, determine the program),
+    ``static`` (the static arguments, compared for equality on a hit), ``devices``
+    (the devices it runs on, in order; default the first) and ``compiler_options``
+    (XLA options of its compilation). On a miss ``build()`` gives ``(lowered,
+    extra)``: the ``jax.stages.Lowered`` program, compiled here with
+    ``compiler_options``, and anything picklable stored and returned with it, so that
+    a caller can keep what it would otherwise trace (the shapes of a carry).
+
+    Returns ``(compiled, extra, how)`` with ``how`` one of ``"memory"``, ``"disk"``,
+    ``"compiled"``.
+    """
+    devices = [jax.devices()[0]] if devices is None else list(devices)
+    options = (f"{sorted((compiler_options or {}).items())!r} "
+               f"on devices {[d.id for d in devices]}")
+    key, (_, treedef), persistent = _key(name, options, key_args, static)
+    hit = _MEMORY.get(key)
+    if hit is not None:
+        STATS["memory"] += 1
+        return (*hit, "memory")
+    where = _directory()
+    path = where / f"{key}.exe" if where is not None and persistent else None
+    found, how = None, "compiled"
+    if path is not None and path.is_file():
+        try:
+            found = _load(path, treedef, static, devices)
+        except Exception:  # unreadable, from another build, a changed class: compile again
+            found = None
+        how = "disk" if found is not None else how
+    if found is None:
+        lowered, extra = build()
+        with _without_jax_cache() if path is not None else contextlib.nullcontext():
+            found = lowered.compile(compiler_options), extra
+            try:
+                _store(path, found[0], treedef, static, found[1])
+            except (NotImplementedError, ValueError, TypeError, pickle.PicklingError,
+                    AttributeError):
+                pass  # not serialisable (e.g. constants captured): memory only
+            except OSError as err:
+                warnings.warn(f"towjax: could not store a compiled program in {where}: {err}",
+                              stacklevel=3)
+    STATS[how] += 1
+    _MEMORY[key] = found
+    return (*found, how)
+
+
+class kept_jit:  # noqa: N801 (used like the decorator it wraps)
+    """``jax.jit(fn, static_argnames=...)`` whose concrete calls use :func:`compiled_call`.
+
+    Traced calls, and calls under ``jax.disable_jit``, go to the plain ``jax.jit``
+    (:attr:`jitted`), which also provides ``lower``.
+    """
+
+    def __init__(self, fn, static_argnames: tuple[str, ...] = ()):
+        functools.update_wrapper(self, fn)
+        self.jitted = jax.jit(fn, static_argnames=static_argnames)
+        self.static_argnames = tuple(static_argnames)
+        self._signature = inspect.signature(fn)
+        self._name = f"{fn.__module__}.{fn.__qualname__}"
+
+    def lower(self, *args, **kwargs):
+        return self.jitted.lower(*args, **kwargs)
+
+    def __call__(self, *args, **kwargs):
+        if jax.config.jax_disable_jit or must_trace((args, kwargs)):
+            return self.jitted(*args, **kwargs)
+        bound = self._signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        dynamic = {k: v for k, v in bound.arguments.items() if k not in self.static_argnames}
+        static = {k: v for k, v in bound.arguments.items() if k in self.static_argnames}
+        compiled, _, _ = compiled_call(
+            self._name, dynamic, static, lambda: (self.jitted.lower(**dynamic, **static), None))
+        return compiled(**dynamic)
+
+
+def kept(fn=None, *, static_argnames: tuple[str, ...] = ()):
+    """Decorator form of :class:`kept_jit` (``@kept`` or ``@kept(static_argnames=...)``)."""
+    if fn is None:
+        return functools.partial(kept_jit, static_argnames=static_argnames)
+    return kept_jit(fn, static_argnames=static_argnames)
