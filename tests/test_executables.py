@@ -66,7 +66,6 @@ def test_key_follows_the_source_of_a_users_node_type(tmp_path):
     # a static field is part of the structure
     assert _key("f", "", ((dataclasses.replace(gust, period=2.0),), {}), {})[0] != key
     path.write_text(USER_NODE.replace("self.speed * t", "self.speed * t * t"))
-    _executables._file_digest.cache_clear()
     edited = _module_from(path, "user_gust").Gust(2.0)
     assert _key("f", "", ((edited,), {}), {})[0] != key
     del sys.modules["user_gust"]
@@ -98,3 +97,39 @@ def test_kept_function_concrete_traced_and_differentiated():
     np.testing.assert_allclose(jax.jit(lambda a: _scaled(x, a, 2))(1.5), 1.5 * x**2, rtol=1e-15)
     with pytest.raises(TypeError):
         _scaled(x, 1.0)  # the static argument is required, as for jax.jit
+
+
+def test_key_follows_jax_settings_that_change_a_trace():
+    base = _key("f", "", ((jnp.zeros(3),), {}), {})[0]
+    with jax.numpy_dtype_promotion("strict"):
+        assert _key("f", "", ((jnp.zeros(3),), {}), {})[0] != base
+    with jax.threefry_partitionable(not jax.config.jax_threefry_partitionable):
+        assert _key("f", "", ((jnp.zeros(3),), {}), {})[0] != base
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class _WithRule:
+    value: jax.Array
+    rule: object = dataclasses.field(metadata=dict(static=True), default=None)
+
+
+def test_a_function_in_a_static_field_stays_in_memory():
+    assert _key("f", "", ((_WithRule(jnp.zeros(2), rule="linear"),), {}), {})[2]
+    assert not _key("f", "", ((_WithRule(jnp.zeros(2), rule=_module_from),), {}), {})[2]
+
+
+@kept
+def _speed_at(gust, t):
+    return gust.velocity(t)
+
+
+def test_a_class_redefined_in_a_session_is_compiled_again():
+    """Same name, same structure, another class object: the memory hit is refused
+    (a notebook cell run again with an edited model)."""
+    outs = []
+    for factor in ("1.0", "2.0"):
+        namespace: dict = {"__name__": "notebook_cell"}
+        exec(USER_NODE.replace("self.speed * t", f"{factor} * self.speed * t"), namespace)  # noqa: S102
+        outs.append(float(_speed_at(namespace["Gust"](5.0), 2.0)))
+    assert outs == [10.0, 20.0]

@@ -38,6 +38,8 @@ import inspect
 import os
 import pickle
 import sys
+import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -55,12 +57,21 @@ MAX_FILES = 200
 #: Calls served, by how (``memory``, ``disk``, ``compiled``): for tests and benchmarks.
 STATS = {"memory": 0, "disk": 0, "compiled": 0}
 
+#: Programs kept in memory at most (the least recently used go first).
+MAX_IN_MEMORY = 128
+
 _MEMORY: dict = {}
+_COMPILE_LOCK = threading.Lock()
 _PACKAGE = Path(__file__).resolve().parent
 
 
-@functools.cache
 def _file_digest(path: str) -> str:
+    st = os.stat(path)  # an edited (or reloaded) file is read again
+    return _digest_of(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _digest_of(path: str, mtime_ns: int, size: int) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
@@ -89,12 +100,15 @@ def _type_digest(tp: type) -> str | None:
     return _file_digest(path)
 
 
-def _node_types(treedef, out: set) -> None:
+def _node_types(treedef, out: set, statics: list) -> None:
+    """The node types of ``treedef`` into ``out``, their static data into ``statics``."""
     data = treedef.node_data()
     if data is not None:
         out.add(data[0])
+        if data[1] is not None:
+            statics.append(data[1])
     for child in treedef.children():
-        _node_types(child, out)
+        _node_types(child, out, statics)
 
 
 class _Opaque:
@@ -124,13 +138,42 @@ def _value_types(value, out: set, depth: int = 0) -> None:
         _value_types(child, out, depth + 1)
 
 
+def _trace_settings() -> str:
+    """JAX's settings that change what a trace gives (x64, dtype promotion, PRNG
+    implementation and partitioning, matmul precision, ...): JAX's own trace-cache
+    context where available (entries naming an object's address left out)."""
+    try:
+        from jax._src import config as jax_config
+
+        return repr(tuple(x for x in jax_config.trace_context() if " at 0x" not in repr(x)))
+    except Exception:  # another JAX layout: the public settings that matter most
+        c = jax.config
+        return repr((c.jax_enable_x64, str(c.jax_default_matmul_precision),
+                     str(c.jax_default_device), c.jax_numpy_rank_promotion,
+                     c.jax_numpy_dtype_promotion, c.jax_default_prng_impl,
+                     c.jax_threefry_partitionable))
+
+
+@functools.cache
+def _machine() -> str:
+    """The CPU's instruction-set flags (a cache directory shared between machines must
+    not hand one machine's code to another)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith("flags")), "")
+    except OSError:
+        flags = ""
+    import platform
+
+    return f"{platform.machine()} {hashlib.sha256(flags.encode()).hexdigest()}"
+
+
 def _config() -> tuple:
-    c = jax.config
     devices = jax.devices()
     return (jax.__version__, getattr(jax.lib, "__version__", ""), os.environ.get("XLA_FLAGS", ""),
-            c.jax_enable_x64, str(c.jax_default_matmul_precision), str(c.jax_default_device),
-            c.jax_numpy_rank_promotion, devices[0].platform, len(devices),
-            getattr(devices[0], "device_kind", ""))
+            _trace_settings(), devices[0].platform, len(devices),
+            getattr(devices[0], "device_kind", ""), devices[0].client.platform_version,
+            _machine())
 
 
 def _directory() -> Path | None:
@@ -146,21 +189,24 @@ def _leaf_signature(x) -> tuple:
 
 
 def _key(name: str, options: str, dynamic, static: dict) -> tuple[str, tuple, bool]:
-    """(hex key, the dynamic arguments' flattening, whether the key may go to disk)."""
+    """(hex key, (the dynamic arguments' PyTree definition, the types in the call),
+    whether the key may go to disk)."""
     leaves, treedef = jax.tree_util.tree_flatten(dynamic)
     types: set = set()
-    _node_types(treedef, types)
+    node_statics: list = []
+    _node_types(treedef, types, node_statics)
     static_repr = repr(sorted(static.items()))
-    _value_types(static, types)
+    tree_repr = str(treedef)
+    _value_types((static, node_statics), types)
     digests = [_type_digest(t) for t in types]
-    persistent = None not in digests and " at 0x" not in static_repr
+    persistent = None not in digests and " at 0x" not in static_repr + tree_repr
     h = hashlib.sha256()
-    for part in (name, options, _towjax_digest(), repr(_config()), static_repr, str(treedef),
+    for part in (name, options, _towjax_digest(), repr(_config()), static_repr, tree_repr,
                  repr([_leaf_signature(x) for x in leaves]),
                  repr(sorted(d for d in digests if d))):
         h.update(part.encode())
         h.update(b"\0")
-    return h.hexdigest(), (leaves, treedef), persistent
+    return h.hexdigest(), (treedef, types), persistent
 
 
 @functools.cache
@@ -184,12 +230,26 @@ def _load(path: Path, treedef, static: dict, devices: list):
     _runtime_ready()
     with open(path, "rb") as f:
         payload, in_tree, out_tree, stored_treedef, stored_static, extra = pickle.load(f)
-    if stored_treedef != treedef or stored_static != static:
+    if stored_treedef != treedef or not _same(stored_static, static):
         return None
     compiled = serialize_executable.deserialize_and_load(
         payload, in_tree, out_tree, execution_devices=devices)
-    os.utime(path)  # last use, for the eviction below
+    with contextlib.suppress(OSError):  # evicted meanwhile by another process
+        os.utime(path)  # last use, for the eviction below
     return compiled, extra
+
+
+def _same(a: dict, b: dict) -> bool:
+    """Static arguments equal (or pickled alike: a NaN is not equal to itself)."""
+    try:
+        if a == b:
+            return True
+    except Exception:  # an array among them: compare the pickles
+        pass
+    try:
+        return pickle.dumps(a) == pickle.dumps(b)
+    except Exception:
+        return False
 
 
 def _store(path: Path, compiled, treedef, static: dict, extra) -> None:
@@ -201,12 +261,25 @@ def _store(path: Path, compiled, treedef, static: dict, extra) -> None:
     payload, in_tree, out_tree = serialize_executable.serialize(compiled)
     blob = pickle.dumps((payload, in_tree, out_tree, treedef, static, extra))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp = path.with_suffix(f".{os.getpid()}-{threading.get_ident()}.tmp")
     tmp.write_bytes(blob)
     os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
-    files = sorted(path.parent.glob("*.exe"), key=lambda p: p.stat().st_mtime)
-    for old in files[:-MAX_FILES]:
-        old.unlink(missing_ok=True)
+    _evict(path.parent)
+
+
+def _evict(where: Path) -> None:
+    """Keep the :data:`MAX_FILES` most recently used files (and no stale temporaries)."""
+    def used(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:  # removed by another process meanwhile
+            return -1.0
+
+    files = sorted(where.glob("*.exe"), key=used)
+    old_tmp = [p for p in where.glob("*.tmp") if 0.0 <= used(p) < time.time() - 3600.0]
+    for old in [*files[:-MAX_FILES], *old_tmp]:
+        with contextlib.suppress(OSError):
+            old.unlink()
 
 
 @contextlib.contextmanager
@@ -216,14 +289,15 @@ def _without_jax_cache():
     it fails with "Function ... fusion not found"), so a stored one is compiled."""
     from jax.experimental.compilation_cache import compilation_cache
 
-    enabled = jax.config.jax_enable_compilation_cache
-    compilation_cache.reset_cache()  # JAX decides once whether to use its cache
-    jax.config.update("jax_enable_compilation_cache", False)
-    try:
-        yield
-    finally:
-        jax.config.update("jax_enable_compilation_cache", enabled)
-        compilation_cache.reset_cache()
+    with _COMPILE_LOCK:  # one at a time: the setting is process-wide
+        enabled = jax.config.jax_enable_compilation_cache
+        compilation_cache.reset_cache()  # JAX decides once whether to use its cache
+        jax.config.update("jax_enable_compilation_cache", False)
+        try:
+            yield
+        finally:
+            jax.config.update("jax_enable_compilation_cache", enabled)
+            compilation_cache.reset_cache()
 
 
 def compiled_call(name: str, key_args, static: dict, build, *, devices: list | None = None,
@@ -246,11 +320,15 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
     devices = [jax.devices()[0]] if devices is None else list(devices)
     options = (f"{sorted((compiler_options or {}).items())!r} "
                f"on devices {[d.id for d in devices]}")
-    key, (_, treedef), persistent = _key(name, options, key_args, static)
+    key, (treedef, types), persistent = _key(name, options, key_args, static)
     hit = _MEMORY.get(key)
-    if hit is not None:
+    # A hash alone is not trusted: the same static arguments (kept alive with the entry,
+    # so no address is reused) and the same type objects (a class redefined in a
+    # notebook cell has the same name and another identity).
+    if hit is not None and _same(hit[2], static) and hit[3] == types:
+        _MEMORY[key] = _MEMORY.pop(key)  # most recently used last
         STATS["memory"] += 1
-        return (*hit, "memory")
+        return (hit[0], hit[1], "memory")
     where = _directory()
     path = where / f"{key}.exe" if where is not None and persistent else None
     found, how = None, "compiled"
@@ -273,7 +351,9 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
                 warnings.warn(f"towjax: could not store a compiled program in {where}: {err}",
                               stacklevel=3)
     STATS[how] += 1
-    _MEMORY[key] = found
+    _MEMORY[key] = (*found, static, types)
+    while len(_MEMORY) > MAX_IN_MEMORY:
+        _MEMORY.pop(next(iter(_MEMORY)))
     return (*found, how)
 
 
@@ -295,7 +375,8 @@ class kept_jit:  # noqa: N801 (used like the decorator it wraps)
         return self.jitted.lower(*args, **kwargs)
 
     def __call__(self, *args, **kwargs):
-        if jax.config.jax_disable_jit or must_trace((args, kwargs)):
+        if (jax.config.jax_disable_jit or jax.config.jax_debug_nans
+                or jax.config.jax_debug_infs or must_trace((args, kwargs))):
             return self.jitted(*args, **kwargs)
         bound = self._signature.bind(*args, **kwargs)
         bound.apply_defaults()

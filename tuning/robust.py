@@ -133,20 +133,27 @@ def _member(u, theta, key, system, loop, inputs, distribution, options, scheme, 
     return meas
 
 
-@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha", "mesh", "space"))
+@partial(jax.jit, static_argnames=("spec", "targets", "risk", "alpha", "mesh", "space",
+                                   "vectorised"))
 def _step(u, thetas, keys, system, loop, inputs, distribution, options, scheme, *,
           spec: mc.RunSpec, targets: Targets, risk: str, alpha: float, mesh: Mesh | None,
-          space: GainSpace):
+          space: GainSpace, vectorised: bool = False):
     """(risk, per-scenario measures) of a batch and the gradient of the risk in ``u``.
 
-    With a ``mesh``, the batch is split over its devices (``shard_map``; the gains are
-    replicated, so reverse mode sums their cotangents over the devices)."""
+    A device's scenarios run one after another (``lax.map`` of the unbatched run: on a
+    CPU device a ``vmap`` of them is slower, docs/monte-carlo.md), or with
+    ``vectorised`` as one ``vmap`` (accelerators). With a ``mesh``, the batch is split
+    over its devices (``shard_map``; the gains are replicated, so reverse mode sums
+    their cotangents over the devices)."""
+    options = dataclasses.replace(options, batch_axis=mc.BATCH_AXIS if vectorised else None)
     member = partial(_member, system=system, loop=loop, inputs=inputs,
                      distribution=distribution, options=options, scheme=scheme, spec=spec,
                      targets=targets, space=space)
 
     def batch(u, thetas, keys):
-        return jax.vmap(partial(member, u), axis_name=mc.BATCH_AXIS)(thetas, keys)
+        if vectorised:
+            return jax.vmap(partial(member, u), axis_name=mc.BATCH_AXIS)(thetas, keys)
+        return jax.lax.map(lambda tk: member(u, *tk), (thetas, keys))
 
     if mesh is not None:
         batch = jax.shard_map(batch, mesh=mesh, in_specs=(P(), P(mc.MESH_AXIS), P(mc.MESH_AXIS)),
@@ -166,7 +173,7 @@ def _training_step(smooth: Scenario, distribution: mc.ScenarioDistribution, spec
     """``(step, n_devices)``: ``step(u, thetas, keys) -> ((risk, measures), grad)`` of a
     training batch of ``n_train`` scenarios, split over the largest number of
     ``devices`` that divides ``n_train``."""
-    options = dataclasses.replace(smooth.options, batch_axis=mc.BATCH_AXIS)
+    options = smooth.options
     inputs = smooth.inputs
     if inputs is not None and not hasattr(inputs, "at"):
         inputs = jnp.asarray(inputs, dtype=float)
@@ -174,9 +181,11 @@ def _training_step(smooth: Scenario, distribution: mc.ScenarioDistribution, spec
     n_dev = max(d for d in range(1, len(devices) + 1) if n_train % d == 0)
     mesh = Mesh(np.array(devices[:n_dev]), (mc.MESH_AXIS,)) if n_dev > 1 else None
 
+    vectorised = devices[0].platform != "cpu"
+
     def step(u, thetas, keys):
         return _step(u, thetas, keys, *pytrees, spec=spec, targets=targets, risk=risk,
-                     alpha=alpha, mesh=mesh, space=space)
+                     alpha=alpha, mesh=mesh, space=space, vectorised=vectorised)
 
     return step, n_dev
 
