@@ -265,6 +265,13 @@ class Vehicle(AbstractTerminal):
 
     def dynamics(self, y0: Array, z: Array, zdot: Array, current: Array, inputs: Array,
                  water: Water) -> Array:
+        # One traced copy for all its uses (the step, its Jacobian, the implicit
+        # derivative, every level): a nested jit is traced once per argument signature
+        # and transformed from its jaxpr; XLA inlines it, so the program is the same.
+        return _dynamics(self, y0, z, zdot, current, inputs, water)
+
+    def _dynamics(self, y0: Array, z: Array, zdot: Array, current: Array, inputs: Array,
+                  water: Water) -> Array:
         pull = y0[0] * cable_frame(y0[4], y0[5])[:, 0]
         M = self.mass_matrix(water)
         motion = matvec(M, zdot[:6]) - self.loads(z[:6], z[6:9], current, inputs, pull, water)
@@ -425,3 +432,6 @@ class Vehicle(AbstractTerminal):
                               "makes M_RB + M_A not positive definite (smallest eigenvalue "
                               f"{eig[0]:.4g}); the added mass of a body in an ideal fluid is "
                               "positive semi-definite")
+
+
+_dynamics = jax.jit(lambda vehicle, *args: vehicle._dynamics(*args))
