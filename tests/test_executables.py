@@ -133,3 +133,16 @@ def test_a_class_redefined_in_a_session_is_compiled_again():
         exec(USER_NODE.replace("self.speed * t", f"{factor} * self.speed * t"), namespace)  # noqa: S102
         outs.append(float(_speed_at(namespace["Gust"](5.0), 2.0)))
     assert outs == [10.0, 20.0]
+
+
+def test_a_towjax_function_as_a_static_argument_is_named():
+    """A module-level towjax function (the trim's ``make``) is in the towjax digest, so
+    its program can go to disk; a nested or foreign function cannot."""
+    from towjax import trim as trim_module
+
+    named = _executables._by_name(trim_module._with_deflections)
+    assert named == _executables._TowjaxFunction("towjax.trim._with_deflections")
+    assert _key("f", "", ((), {}), {"make": named})[2]
+    assert _executables._by_name(_module_from) is _module_from  # not towjax's
+    local = (lambda: (lambda x: x))()
+    assert _executables._by_name(local) is local

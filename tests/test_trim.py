@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from towjax import presets
+from towjax import _executables, presets
 from towjax.errors import ConvergenceError
-from towjax.trim import _JACOBIANS, trim
+from towjax.trim import trim
 from tuning import paths
 
 
@@ -31,9 +31,9 @@ def test_trim_out_of_reach_raises_a_convergence_error():
     resized = paths.assign(system, {"terminal.fins[0].chord": fin.chord * r,
                                     "terminal.fins[0].span": fin.span * r})
     assert isinstance(resized.terminal.fins[0].chord, float)
-    sizes = [f._cache_size() for f in _JACOBIANS.values()]
+    compiled = _executables.STATS["compiled"]
     deflections, outputs = trim(resized, 253.6, 0.0,
                                 guess=jnp.deg2rad(jnp.array([7.0, 0.4])))
-    assert [f._cache_size() for f in _JACOBIANS.values()] == sizes
+    assert _executables.STATS["compiled"] == compiled  # the same programs served it
     np.testing.assert_allclose(outputs[:2], [253.6, 0.0], atol=1e-4)
     assert float(deflections[0]) > math.radians(7.0)  # a smaller wing needs more

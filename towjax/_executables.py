@@ -115,6 +115,23 @@ class _Opaque:
     """Stands for a static value whose code the key cannot name (a function)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class _TowjaxFunction:
+    """A module-level towjax function, by name: its code is in the towjax digest."""
+
+    name: str
+
+
+def _by_name(value):
+    """``value``, or a module-level towjax function as :class:`_TowjaxFunction`."""
+    module, qualname = getattr(value, "__module__", ""), getattr(value, "__qualname__", "")
+    if (inspect.isfunction(value) and (module == "towjax" or module.startswith("towjax."))
+            and "<" not in qualname and getattr(sys.modules.get(module), qualname, None)
+            is value):
+        return _TowjaxFunction(f"{module}.{qualname}")
+    return value
+
+
 def _value_types(value, out: set, depth: int = 0) -> None:
     """The types in a static value, into dataclasses, sequences, dicts and partials
     (their code is part of the program)."""
@@ -320,6 +337,7 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
     devices = [jax.devices()[0]] if devices is None else list(devices)
     options = (f"{sorted((compiler_options or {}).items())!r} "
                f"on devices {[d.id for d in devices]}")
+    static = {k: _by_name(v) for k, v in static.items()}
     key, (treedef, types), persistent = _key(name, options, key_args, static)
     hit = _MEMORY.get(key)
     # A hash alone is not trusted: the same static arguments (kept alive with the entry,

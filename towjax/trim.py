@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from towjax import _executables
 from towjax.checks import is_traced, must_trace
 from towjax.errors import ConfigError, ConvergenceError
 from towjax.solver import dense_root
@@ -124,6 +125,13 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
         _JACOBIANS[key] = jax.jit(lambda p, prm: jax.jacfwd(
             lambda x: shooting_outputs(*make(x, prm[0]))[sel])(p) / prm[2][:, None])
 
+    def jacobian(p, prm):
+        # kept on disk when ``make`` is a towjax function (towjax._executables)
+        compiled, _, _ = _executables.compiled_call(
+            "towjax.trim.shooting_jacobian", (p, prm), dict(make=make, select=select),
+            lambda: (_JACOBIANS[key].lower(p, prm), None))
+        return compiled(p, prm)
+
     last = {"evaluations": 0}  # the outputs of the latest evaluation: at the solution
 
     def residual(p, prm):
@@ -140,7 +148,7 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
         return (last["outputs"][jnp.asarray(select)] - tg) / e
 
     root = dense_root(residual, p0, (params, targets, tol), tol=1.0,
-                      max_iterations=max_iterations, jacobian=_JACOBIANS[key], host=True)
+                      max_iterations=max_iterations, jacobian=jacobian, host=True)
     if not bool(root.converged):
         raise ConvergenceError(0.0, float(root.residual) * float(jnp.max(tol)),
                                int(root.iterations), what=what, hint=(
