@@ -137,9 +137,11 @@ def test_cache_command_reports_and_clears(tmp_path):
         assert p.returncode == 0, p.stderr[-2000:]
         return p.stdout
 
+    (where / "towjax-executables").mkdir()
+    (where / "towjax-executables" / "0123.exe").write_bytes(b"x" * 1024)
     out = cli()
-    assert str(where) in out and "1 entries" in out
-    assert "removed 1 files" in cli("--clear")
+    assert str(where) in out and "2 entries" in out and "of which 1 loaded without" in out
+    assert "removed 2 files" in cli("--clear")
     assert not any(where.iterdir())
     env["TOWJAX_CACHE_DIR"] = "off"
     assert "off" in cli()

@@ -81,4 +81,9 @@ def clear(where: Path | None) -> int:
         if p.is_file():
             p.unlink()
             n += 1
+    for d in sorted((p for p in where.rglob("*") if p.is_dir()), key=lambda d: -len(d.parts)):
+        try:
+            d.rmdir()  # the executables' subdirectory, emptied
+        except OSError:
+            pass
     return n

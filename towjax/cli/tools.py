@@ -5,7 +5,7 @@ import argparse
 import json
 
 import towjax
-from towjax import _cache, bem
+from towjax import _cache, _executables, bem
 from towjax.bem import DEFAULT_RESOLUTION
 from towjax.calibration import RANGES, calibrate_paper_preset
 from towjax.cli.common import info
@@ -23,7 +23,10 @@ def cmd_cache(args: argparse.Namespace) -> int:
         print(f"removed {_cache.clear(where)} files from {where}")
         return 0
     n, size = _cache.cache_size(where)
-    print(f"compilation cache: {where}\n  {n} entries, {size / 2**20:.1f} MiB")
+    kept, kept_size = _cache.cache_size(where / _executables.SUBDIR)
+    print(f"compilation cache: {where}\n  {n} entries, {size / 2**20:.1f} MiB"
+          f"\n  of which {kept} loaded without tracing ({_executables.SUBDIR}/, "
+          f"{kept_size / 2**20:.1f} MiB)")
     return 0
 
 
