@@ -378,8 +378,8 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
 class kept_jit:  # noqa: N801 (used like the decorator it wraps)
     """``jax.jit(fn, static_argnames=...)`` whose concrete calls use :func:`compiled_call`.
 
-    Traced calls, and calls under ``jax.disable_jit``, go to the plain ``jax.jit``
-    (:attr:`jitted`), which also provides ``lower``.
+    Traced calls, and calls under ``jax.disable_jit`` or JAX's NaN/Inf debugging, go
+    to the plain ``jax.jit`` (:attr:`jitted`).
     """
 
     def __init__(self, fn, static_argnames: tuple[str, ...] = ()):
@@ -388,9 +388,6 @@ class kept_jit:  # noqa: N801 (used like the decorator it wraps)
         self.static_argnames = tuple(static_argnames)
         self._signature = inspect.signature(fn)
         self._name = f"{fn.__module__}.{fn.__qualname__}"
-
-    def lower(self, *args, **kwargs):
-        return self.jitted.lower(*args, **kwargs)
 
     def __call__(self, *args, **kwargs):
         if (jax.config.jax_disable_jit or jax.config.jax_debug_nans
