@@ -110,10 +110,9 @@ def test_gradient_matches_finite_differences(gradient_check, group):
     assert err < 1e-5, f"{group}: relative error {err:.2e}\n AD {ad}\n FD {fd}"
 
 
-@pytest.mark.slow  # a third gradient compilation (~45 s); the FD checks stay in the default run
-def test_reverse_equals_forward_mode():
-    """The implicit rule serves jvp and vjp alike: <grad, v> == jvp along v (a point body
-    on 10 segments, a speed change; open loop, so the run is cheap to compile)."""
+def _sphere_objective(checkpoint: bool, options=OPTIONS):
+    """A point body on 10 segments through a speed change (open loop: cheap to compile)
+    as a function of four cable and body parameters."""
     from conftest import sphere_system
 
     from towjax.ship import ShipMotion
@@ -124,13 +123,47 @@ def test_reverse_equals_forward_mode():
 
     def J(x):
         traj = closed_loop_run(paths.assign(system, x), None, jnp.zeros(0), dt=0.1, t_end=4.0,
-                               output_interval=0.5, options=OPTIONS)
-        return jnp.sum(traj.top_tension) / 1e4 + jnp.sum(traj.body_position[:, 0] ** 2) / 1e5
+                               output_interval=0.5, options=options, checkpoint=checkpoint)
+        return (jnp.sum(traj.top_tension) / 1e4 + jnp.sum(traj.body_position[:, 0] ** 2) / 1e5,
+                traj.status)
 
-    grad = jax.jit(jax.grad(J))(x0)
+    return J, x0
+
+
+def test_adjoint_sweep_and_forward_mode_agree():
+    """Reverse mode (the adjoint sweep, docs/model.md) with every step kept and with each
+    output interval recomputed gives the same gradient, and <grad, v> equals the
+    forward-mode derivative along v (the tangent run)."""
+    J_kept, x0 = _sphere_objective(checkpoint=False)
+    J_recomputed, _ = _sphere_objective(checkpoint=True)
+    kept = jax.jit(jax.grad(lambda x: J_kept(x)[0]))(x0)
+    recomputed = jax.jit(jax.grad(lambda x: J_recomputed(x)[0]))(x0)
+    for k in x0:
+        assert abs(float(kept[k])) > 0.0, k
+        assert abs(float(kept[k]) - float(recomputed[k])) <= 1e-12 * abs(float(kept[k])), k
     rng = np.random.default_rng(0)
     v = {k: jnp.asarray(rng.standard_normal() * float(x)) for k, x in x0.items()}
-    _, jvp = jax.jit(lambda x, v: jax.jvp(J, (x,), (v,)))(x0, v)
-    dot = sum(float(grad[k] * v[k]) for k in x0)
+    _, jvp = jax.jit(lambda x, v: jax.jvp(lambda x: J_kept(x)[0], (x,), (v,)))(x0, v)
+    dot = sum(float(kept[k] * v[k]) for k in x0)
     assert abs(float(jvp)) > 1e-6
     assert abs(dot - float(jvp)) <= 1e-9 * abs(dot)
+
+
+def test_gradient_of_a_failed_run_is_finite():
+    """A run whose first step fails (one Newton iteration allowed at a tolerance the
+    predictor cannot meet) is frozen at its initial state: the sweep passes the frozen
+    steps through (no NaN from the failed solve) and the gradient is that of the steady
+    state the run starts from, as finite differences give it."""
+    from towjax.status import NOT_CONVERGED
+
+    J, x0 = _sphere_objective(True, NewtonOptions(tol=1e-30, max_iterations=1))
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: J(x)[0]))
+    assert int(jax.jit(J)(x0)[1]) == NOT_CONVERGED
+    _, grad = value_and_grad(x0)
+    for k in x0:
+        g = float(grad[k])
+        assert np.isfinite(g), k
+        h = 1e-5 * abs(float(x0[k]))
+        fd = (float(value_and_grad({**x0, k: x0[k] + h})[0])
+              - float(value_and_grad({**x0, k: x0[k] - h})[0])) / (2 * h)
+        assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-8), (k, g, fd)

@@ -100,9 +100,11 @@ def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
             ``OutOfWaterError``; from the steady state too); else return the
             trajectory flagged (``status``, ``steady_ok``), its state frozen after
             the failure (those steps are not computed).
-        checkpoint: traced runs: checkpoint the run once per output interval (the
-            memory of ``jax.grad`` grows with the outputs, not the steps; costs one
-            more forward pass in the backward sweep).
+        checkpoint: traced runs, reverse mode (docs/model.md, gradients of whole
+            runs): the adjoint sweep recomputes each output interval's steps from the
+            carry at its start (the memory of ``jax.grad`` grows with the outputs, not
+            the steps; costs one more forward pass); False: every step's state and
+            solution are kept (~17 kB a step at N = 100), no forward pass again.
         progress: concrete runs: a progress bar on stderr.
 
     Ctrl-C during a concrete run stops it at the end of the current segment and raises

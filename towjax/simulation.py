@@ -11,6 +11,7 @@ not to.
 
 import dataclasses
 import time as _time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +25,7 @@ from towjax.linalg import BlockFactor
 from towjax.progress import ProgressBar
 from towjax.schedules import Schedule
 from towjax.schemes import Scheme
-from towjax.solver import NewtonOptions, implicit_solve
+from towjax.solver import NewtonOptions, adjoint_solve, implicit_solve, zero_tangent
 from towjax.status import INTERRUPTED, NON_FINITE, NOT_CONVERGED, OK, OUT_OF_WATER, SLACK
 from towjax.system import (
     SOLVER_LAYOUT,
@@ -82,6 +83,26 @@ def _finish(scheme: Scheme, system: TowSystem, old: State, dt: Array, ship_veloc
                      min_depth=jnp.where(body_out, body_depth, node_depths[shallowest]))
 
 
+def _solve_step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scales,
+                old: State, dt: Array, inputs: Schedule, factor: BlockFactor | None,
+                have_factor: Array | bool):
+    """The step's context and its Newton solve (scaled unknowns)."""
+    y_sc = scales.y()
+    z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
+    ctx = _step_context(system, scheme, old, dt, inputs)
+    # Predictor: linear extrapolation with the carried rates.
+    res = implicit_solve(*step_equations(scheme), (system, ctx, scales),
+                         (old.y + dt * old.ydot) / y_sc, (old.z + dt * old.zdot) / z_sc, options,
+                         factor, have_factor, layout=SOLVER_LAYOUT)
+    return ctx, res
+
+
+def _unscaled(system: TowSystem, scales: Scales, y: Array, z: Array) -> tuple[Array, Array]:
+    """The solver's scaled unknowns in physical units."""
+    z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
+    return y * scales.y(), z * z_sc
+
+
 def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scales,
          old: State, dt: Array, inputs: Schedule, factor: BlockFactor | None = None,
          have_factor: Array | bool = False) -> tuple[State, dict, BlockFactor]:
@@ -90,16 +111,10 @@ def step(system: TowSystem, scheme: Scheme, options: NewtonOptions, scales: Scal
     Returns the new state, step statistics and the Newton factorisation (to be
     passed to the next step when Jacobians are reused).
     """
-    y_sc = scales.y()
-    z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
-
-    ctx = _step_context(system, scheme, old, dt, inputs)
-    # Predictor: linear extrapolation with the carried rates.
-    res = implicit_solve(*step_equations(scheme), (system, ctx, scales),
-                         (old.y + dt * old.ydot) / y_sc, (old.z + dt * old.zdot) / z_sc, options,
-                         factor, have_factor, layout=SOLVER_LAYOUT)
-    new, stats = _finish(scheme, system, old, dt, ctx.ship_velocity, res.y * y_sc,
-                         res.z * z_sc, res.converged)
+    ctx, res = _solve_step(system, scheme, options, scales, old, dt, inputs, factor,
+                           have_factor)
+    new, stats = _finish(scheme, system, old, dt, ctx.ship_velocity,
+                         *_unscaled(system, scales, res.y, res.z), res.converged)
     stats.update(iterations=res.iterations.astype(jnp.int32), residual=res.residual,
                  factorizations=res.factorizations)
     return new, stats, res.factor
@@ -140,6 +155,68 @@ def _start(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: 
     return (state0, fac0, jnp.bool_(True), jnp.int32(OK), fail0, ctrl0)
 
 
+def _settle(system: TowSystem, loop, t0: Array, dt: Array, k: Array, keep: Array,
+            old: State, new: State, ctrl: tuple) -> tuple[State, tuple]:
+    """The step's end (the paper's flow chart, steps 6-8): the state frozen after a
+    failure (outputs stay finite and flagged), its time without round-off drift, and
+    in closed loop the measurement and the controller's deflections for the next step."""
+    new = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), old, new)
+    new = dataclasses.replace(new, time=t0 + (k + 1) * dt)
+    if loop is not None:
+        meas = system.terminal.measure(new.z, new.positions[0])
+        ctrl = loop.update(ctrl[0], new.time, dt, meas)
+    return new, ctrl
+
+
+def _step_inputs(inputs: Schedule, loop, ctrl: tuple) -> Schedule:
+    # closed loop: the deflections decided after the previous step
+    return inputs if loop is None else Schedule.constant(ctrl[1])
+
+
+def _interval(theta: tuple, scheme: Scheme, every: int, save: bool = False):
+    """One output interval (``every`` steps) as a scan body over the run's carry
+    (state, factor, have-factor flag, status, first failure, controller memory and
+    deflections). With ``save`` its outputs also hold what the backward sweep of
+    :func:`_run_ad` needs of every step: the state and controller before it, its
+    solution (scaled) and whether it was frozen."""
+    system, t0, scales, dt, inputs, options, loop = theta
+
+    def one(carry, k):
+        old, fac, have_fac, status, fail, ctrl = carry
+        ctx, res = _solve_step(system, scheme, options, scales, old, dt,
+                               _step_inputs(inputs, loop, ctrl), fac, have_fac)
+        new, st = _finish(scheme, system, old, dt, ctx.ship_velocity,
+                          *_unscaled(system, scales, res.y, res.z), res.converged)
+        bad = (status == OK) & (st["status"] != OK)
+        fail = jax.tree_util.tree_map(
+            lambda f, v: jnp.where(bad, v, f), fail,
+            dict(time=t0 + (k + 1) * dt, residual=res.residual,
+                 iterations=res.iterations.astype(jnp.int32), depth=st["min_depth"],
+                 node=st["node"], tension=st["min_tension"]))
+        status = jnp.where(status == OK, st["status"], status)
+        keep = status != OK
+        new, ctrl_new = _settle(system, loop, t0, dt, k, keep, old, new, ctrl)
+        # The run starts with a factor (_first_factor); after a failure none is reused.
+        have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
+        out = (res.iterations.astype(jnp.int32), res.residual, res.factorizations,
+               ctrl_new[1])
+        if save:
+            out = (out, (old, ctrl, res.y, res.z, keep))
+        return (new, res.factor, have_fac, status, fail, ctrl_new), out
+
+    def interval(carry, k):
+        # Keeps this loop (over output intervals) out of XLA's loop fusion: see
+        # towjax._xla.outer_loop_boundary (compile time of gradients).
+        old = carry[0]
+        carry = (dataclasses.replace(old, time=outer_loop_boundary(old.time)), *carry[1:])
+        carry, out = lax.scan(one, carry, k * every + jnp.arange(every))
+        if save:
+            return carry, (carry[0], *out)
+        return carry, (carry[0], out)
+
+    return interval
+
+
 def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Schedule,
              options: NewtonOptions, loop, scheme: Scheme, carry: tuple, k0, n_out: int,
              every: int, checkpoint: bool = False, n_valid=None):
@@ -147,54 +224,13 @@ def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Sc
     (only the first ``n_valid`` of them when given, a traced count: the outputs of the
     others are zeros, to be dropped). Returns the carry and (states, per-step
     statistics)."""
-
-    def one(carry, k):
-        old, fac, have_fac, status, fail, ctrl = carry
-        if loop is None:
-            step_inputs = inputs
-        else:  # closed loop: the deflections decided after the previous step
-            step_inputs = Schedule.constant(ctrl[1])
-        new, st, fac = step(system, scheme, options, scales, old, dt, step_inputs, fac,
-                            have_fac)
-        status, fail, new, ctrl = _record(k, status, fail, old, new, st, ctrl)
-        # The run starts with a factor (_first_factor); after a failure none is reused.
-        have_fac = jnp.logical_and(status == OK, options.reuse_jacobian)
-        return (new, fac, have_fac, status, fail, ctrl), (st["iterations"], st["residual"],
-                                                           st["factorizations"], ctrl[1])
-
-    def _record(k, status, fail, old, new, st, ctrl):
-        """The run's status and first failure, the state frozen after a failure, and
-        (closed loop: the paper's flow chart, steps 6-8) measure, errors, deflections."""
-        bad = (status == OK) & (st["status"] != OK)
-        fail = jax.tree_util.tree_map(
-            lambda f, v: jnp.where(bad, v, f), fail,
-            dict(time=new.time, residual=st["residual"], iterations=st["iterations"],
-                 depth=st["min_depth"], node=st["node"], tension=st["min_tension"]))
-        status = jnp.where(status == OK, st["status"], status)
-        # After a failure the state is frozen (outputs stay finite and flagged).
-        keep = status != OK
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), old, new)
-        new = dataclasses.replace(new, time=t0 + (k + 1) * dt)  # no round-off drift
-        if loop is not None:
-            meas = system.terminal.measure(new.z, new.positions[0])
-            ctrl = loop.update(ctrl[0], new.time, dt, meas)
-        return status, fail, new, ctrl
-
-    def interval(carry, k):
-        # Keeps this loop (over output intervals) out of XLA's loop fusion: see
-        # towjax._xla.outer_loop_boundary (compile time of gradients).
-        old = carry[0]
-        carry = (dataclasses.replace(old, time=outer_loop_boundary(old.time)), *carry[1:])
-        carry, stats = lax.scan(one, carry, k * every + jnp.arange(every))
-        return carry, (carry[0], stats)
-
-    if checkpoint:
-        interval = jax.checkpoint(interval)
+    theta = (system, t0, scales, dt, inputs, options, loop)
     if n_valid is None:
-        return lax.scan(interval, carry, k0 + jnp.arange(n_out))
+        return _run_ad((scheme, n_out, every, not checkpoint), theta, carry, k0)
     # A segment of simulate: n_valid (traced) intervals written into buffers of n_out,
     # so one program serves runs of any length (a loop with a traced count: forward
     # only, which is all simulate needs).
+    interval = _interval(theta, scheme, every)
     shapes = jax.eval_shape(lambda c, k: interval(c, k)[1], carry, k0)
     buffers = jax.tree_util.tree_map(lambda a: jnp.zeros((n_out, *a.shape), a.dtype), shapes)
 
@@ -208,6 +244,254 @@ def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Sc
     return lax.fori_loop(0, jnp.minimum(n_valid, n_out), write, (carry, buffers))
 
 
+# ------------------------------------------------------------ derivatives of a run
+
+
+def _float_index(tree) -> list[int]:
+    """Positions of the floating-point leaves of ``tree`` (what carries derivatives)."""
+    return [i for i, a in enumerate(jax.tree_util.tree_leaves(tree))
+            if jnp.issubdtype(jnp.result_type(a), jnp.inexact)]
+
+
+def _floats(tree, index: list[int]) -> list:
+    leaves = jax.tree_util.tree_leaves(tree)
+    return [leaves[i] for i in index]
+
+
+def _with_floats(tree, index: list[int], values: list):
+    """``tree`` with its floating-point leaves (at ``index``) replaced by ``values``."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    for i, v in zip(index, values, strict=True):
+        leaves[i] = v
+    return treedef.unflatten(leaves)
+
+
+def _flat(values: list) -> Array:
+    return jnp.concatenate([jnp.ravel(v) for v in values]) if values else jnp.zeros(0)
+
+
+def _unflat(vec: Array, like: list) -> list:
+    out, at = [], 0
+    for a in like:
+        n = int(np.prod(jnp.shape(a)))
+        out.append(jnp.reshape(vec[at:at + n], jnp.shape(a)).astype(jnp.result_type(a)))
+        at += n
+    return out
+
+
+def _differentiable(carry: tuple) -> tuple:
+    """What of a run's carry carries derivatives: the state and the controller's
+    memory and deflections (the factor, flags and failure record do not)."""
+    return carry[0], carry[5]
+
+
+def _outputs(out: tuple) -> tuple:
+    """What of a run's outputs carries derivatives: the final state and controller,
+    the states at the output times and the per-step deflections."""
+    carry, (states, stats) = out
+    return _differentiable(carry), states, stats[3]
+
+
+def _run_plain(spec: tuple, theta: tuple, carry: tuple, k0):
+    scheme, n_out, every, _ = spec
+    return lax.scan(_interval(theta, scheme, every), carry, k0 + jnp.arange(n_out))
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _run_ad(spec: tuple, theta: tuple, carry: tuple, k0):
+    """The run's ``n_out`` output intervals from ``carry`` (``spec``: scheme, n_out,
+    every, and whether the backward sweep keeps every step's state or recomputes each
+    interval). Its derivatives (docs/model.md, gradients of whole runs) are the
+    discrete tangent and adjoint equations of the time-stepping: forward mode propagates
+    tangents through the steps (the implicit derivative of each Newton solve), reverse
+    mode runs the adjoint sweep of :func:`_adjoint`."""
+    return _run_plain(spec, theta, carry, k0)
+
+
+def _perturbed(primal, tangent) -> list[int]:
+    """Positions of the floating-point leaves of ``primal`` whose tangent is not a
+    symbolic zero: what the derivative is taken with respect to (a gain, a wing's
+    chord), so that the sweeps leave every other parameter of the system alone."""
+    leaves, treedef = jax.tree_util.tree_flatten(primal)
+    tangents = treedef.flatten_up_to(tangent)
+    return [i for i in _float_index(primal)
+            if not isinstance(tangents[i], jax.custom_derivatives.SymbolicZero)]
+
+
+def _run_ad_jvp(spec, primals, tangents):
+    theta, carry, k0 = primals
+    out, saved = _forward_saving(spec, theta, carry, k0)
+    i_theta = _perturbed(theta, tangents[0])
+    i_carry = _perturbed(_differentiable(carry), _differentiable(tangents[1]))
+    inputs_like = _floats(theta, i_theta) + _floats(_differentiable(carry), i_carry)
+    i_out = _float_index(_outputs(out))
+    outputs_like = _floats(_outputs(out), i_out)
+    n_in = sum(int(np.prod(jnp.shape(a))) for a in inputs_like)
+    up_to = lambda tree, t: jax.tree_util.tree_structure(tree).flatten_up_to(t)  # noqa: E731
+    t_in = ([up_to(theta, tangents[0])[i] for i in i_theta]
+            + [up_to(_differentiable(carry), _differentiable(tangents[1]))[i] for i in i_carry])
+    zeros_like = partial(jax.tree_util.tree_map, zero_tangent)
+
+    def tangent(_, b):
+        """Forward mode: the tangent run (``jax.jvp`` of the steps, with respect to the
+        perturbed leaves only)."""
+        def run(th_f, d_f):
+            state, ctrl = _with_floats(_differentiable(carry), i_carry, d_f)
+            return _outputs(_run_plain(spec, _with_floats(theta, i_theta, th_f),
+                                       (state, *carry[1:5], ctrl), k0))
+
+        t = _unflat(b[:n_in], inputs_like)
+        _, t_out = jax.jvp(run, (inputs_like[:len(i_theta)], inputs_like[len(i_theta):]),
+                           (t[:len(i_theta)], t[len(i_theta):]))
+        return jnp.concatenate([jnp.zeros(n_in), _flat(_floats(t_out, i_out))])
+
+    def adjoint(_, c):
+        """Reverse mode: the adjoint sweep."""
+        ct = _with_floats(zeros_like(_outputs(out)), i_out, _unflat(c[n_in:], outputs_like))
+        ct_theta, ct_carry = _adjoint(spec, theta, carry, k0, out, saved, ct, i_theta, i_carry)
+        return jnp.concatenate([_flat(ct_theta + ct_carry), jnp.zeros(c.size - n_in)])
+
+    if not t_in:  # nothing perturbed
+        return out, zeros_like(out)
+    # A linear map with a transpose of its own (custom_linear_solve of the identity):
+    # jax.jvp evaluates ``tangent``, reverse mode transposes into ``adjoint``. It maps
+    # (inputs, outputs) to (0, outputs): custom_linear_solve keeps one vector space.
+    b = jnp.concatenate([_flat(t_in), jnp.zeros(sum(int(np.prod(jnp.shape(a)))
+                                                    for a in outputs_like))])
+    x = lax.custom_linear_solve(lambda v: v, b, solve=tangent, transpose_solve=adjoint)
+    t_out = _with_floats(zeros_like(_outputs(out)), i_out, _unflat(x[n_in:], outputs_like))
+    (t_state, t_ctrl), t_states, t_defl = t_out
+    t_carry, (_, t_stats) = zeros_like(out)
+    t_carry = (t_state, *t_carry[1:5], t_ctrl)
+    return out, (t_carry, (t_states, (*t_stats[:3], t_defl)))
+
+
+_run_ad.defjvp(_run_ad_jvp, symbolic_zeros=True)
+
+
+def _forward_saving(spec: tuple, theta: tuple, carry: tuple, k0):
+    """The run, and what its backward sweep needs: every step's state, controller,
+    solution and freeze flag (``(n_out, every, ...)``), or, checkpointed, the carry at
+    the start of every output interval."""
+    scheme, n_out, every, store = spec
+    ks = k0 + jnp.arange(n_out)
+    if store:
+        carry_f, (states, stats, saved) = lax.scan(_interval(theta, scheme, every, True),
+                                                   carry, ks)
+        return (carry_f, (states, stats)), saved
+    plain = _interval(theta, scheme, every)
+
+    def interval(c, k):
+        c1, out = plain(c, k)
+        return c1, (out, c)
+
+    carry_f, ((states, stats), starts) = lax.scan(interval, carry, ks)
+    return (carry_f, (states, stats)), starts
+
+
+def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct: tuple,
+             i_theta: list[int], i_carry: list[int]) -> tuple[list, list]:
+    """The discrete adjoint of the run (docs/model.md, gradients of whole runs): a
+    backward sweep over the steps from the output cotangents ``ct`` (final state and
+    controller, states at the outputs, per-step deflections) to the cotangents of the
+    floating-point leaves of ``theta`` and of the initial state and controller.
+
+    At each step (the step map: old level -> context P -> Newton solution s with
+    R(s, P) = 0 -> new level) the cotangent of the new level goes back through the
+    explicit part, the solution's cotangent through the transposed Jacobian,
+    J^T lam = s_bar (:func:`towjax.solver.adjoint_solve`: refinement with a factor
+    carried from step to step, like the forward chord Newton), and P_bar -= R_P^T lam
+    through the context to the old level and the parameters. Nothing of the forward
+    solve's iterations is differentiated or stored.
+    """
+    scheme, n_out, every, store = spec
+    system = theta[0]
+    residual, jacobian = step_equations(scheme)
+    to_blocks, from_blocks = SOLVER_LAYOUT
+    th_f = _floats(theta, i_theta)
+    carry_f = out[0]
+    ct_final, ct_states, ct_defl = ct
+
+    def rebuild(f):
+        return _with_floats(theta, i_theta, f)
+
+    def context(old, ctrl, f):
+        system, t0, scales, dt, inputs, options, loop = rebuild(f)
+        ctx = _step_context(system, scheme, old, dt, _step_inputs(inputs, loop, ctrl))
+        return system, ctx, scales
+
+    # The residual's parameters P as a list of their floating-point leaves.
+    p_like = jax.eval_shape(context, carry0[0], carry0[5], th_f)
+    i_p = _float_index(p_like)
+
+    def params_of(old, ctrl, f):
+        return _floats(context(old, ctrl, f), i_p)
+
+    def split_blocks(v):
+        blocks, last = to_blocks(carry0[0].y, carry0[0].z)
+        return v[:blocks.size].reshape(blocks.shape), v[blocks.size:]
+
+    def unknowns(v):
+        return from_blocks(*split_blocks(v))
+
+    def residual_of(v, p, p_full):
+        y, z = unknowns(v)
+        return _flat(list(residual(y, z, _with_floats(p_full, i_p, p))))
+
+    def back_step(c, xs):
+        ct_d, ct_th, fac, have = c
+        (old, ctrl, sol_y, sol_z, keep), ct_u, k = xs
+        p_full = context(old, ctrl, th_f)
+        p, pre_vjp = jax.vjp(params_of, old, ctrl, th_f)
+        scales = theta[2]
+        y_sc = scales.y()
+        z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
+        # A frozen step's solution may be anything (NaN): linearise at the old level.
+        v = jnp.where(keep, _flat(list(to_blocks(old.y / y_sc, old.z / z_sc))),
+                      _flat(list(to_blocks(sol_y, sol_z))))
+
+        def explicit(old, ctrl, f, p, v):
+            system, t0, scales, dt, inputs, options, loop = rebuild(f)
+            ctx = _with_floats(p_full, i_p, p)[1]
+            new, _ = _finish(scheme, system, old, dt, ctx.ship_velocity,
+                             *_unscaled(system, scales, *unknowns(v)), jnp.bool_(True))
+            return _settle(system, loop, t0, dt, k, keep, old, new, ctrl)
+
+        _, post_vjp = jax.vjp(explicit, old, ctrl, th_f, p, v)
+        ct_state, ct_ctrl = ct_d
+        ct_old, ct_ctrl_old, ct_th1, ct_p, ct_v = post_vjp(
+            (ct_state, (ct_ctrl[0], ct_ctrl[1] + ct_u)))
+        # One linearisation of the residual: J^T (in the refinement) and R_P^T.
+        _, pull = jax.vjp(lambda v_, p_: residual_of(v_, p_, p_full), v, p)
+        lam, fac = adjoint_solve(lambda x: pull(x)[0], ct_v, fac, have,
+                                 lambda: linalg.factor(jacobian(*unknowns(v), p_full)),
+                                 split_blocks)
+        ct_p = [a - b for a, b in zip(ct_p, pull(lam)[1], strict=True)]
+        ct_old2, ct_ctrl2, ct_th2 = pre_vjp(ct_p)
+        add = partial(jax.tree_util.tree_map, jnp.add)
+        ct_th = add(ct_th, add(ct_th1, ct_th2))
+        return (add(ct_old, ct_old2), add(ct_ctrl_old, ct_ctrl2)), ct_th, fac, jnp.bool_(True)
+
+    def back_interval(c, xs):
+        ct_d, ct_th, fac, have = c
+        k, ct_state_k, ct_u_k, saved_k = xs
+        ct_state = jax.tree_util.tree_map(jnp.add, ct_d[0], ct_state_k)
+        # Not one loop kernel with the steps inside (as in _interval): compile time.
+        ct_d = (dataclasses.replace(ct_state, time=outer_loop_boundary(ct_state.time)), ct_d[1])
+        if not store:  # checkpointed: this interval's steps again, forward
+            saved_k = _interval(theta, scheme, every, True)(saved_k, k)[1][2]
+        c = (ct_d, ct_th, fac, have)
+        c, _ = lax.scan(lambda c, xs: (back_step(c, xs), None), c,
+                        (saved_k, ct_u_k, k * every + jnp.arange(every)), reverse=True)
+        return c, None
+
+    init = (ct_final, [jnp.zeros_like(a) for a in th_f], carry_f[1], carry_f[2])
+    (ct_d, ct_th, *_), _ = lax.scan(
+        back_interval, init, (k0 + jnp.arange(n_out), ct_states, ct_defl, saved),
+        reverse=True)
+    return ct_th, _floats(ct_d, i_carry)
+
+
 def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
             options: NewtonOptions, loop, scheme: Scheme, n_out: int, every: int,
             checkpoint: bool = False):
@@ -215,11 +499,13 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
     every ``every`` steps of ``dt`` (s) from ``state0``.
 
     This is what objectives differentiate (and, in segments, what :func:`simulate`
-    runs): with ``checkpoint=True`` every output interval is a ``jax.checkpoint``
-    segment (only the carry at output times is stored by reverse mode; the steps are
-    recomputed in the backward pass), so the memory of ``jax.grad`` grows with
-    ``n_out``, not with the number of steps. Each Newton solve is differentiated
-    implicitly (:func:`towjax.solver.implicit_solve`).
+    runs). Its derivatives are those of the discrete time-stepping (docs/model.md,
+    gradients of whole runs): forward mode carries tangents through the steps (each
+    Newton solve differentiated implicitly, :func:`towjax.solver.implicit_solve`),
+    reverse mode runs the adjoint sweep. With ``checkpoint=True`` the sweep keeps the
+    carry at output times only and recomputes each interval's steps (memory grows
+    with ``n_out``, one more forward pass); with ``checkpoint=False`` it keeps every
+    step's state and solution (~17 kB a step at N = 100).
 
     Returns ``(states, stats, status, failure)``: the :class:`State` at each output
     time (leading axis ``n_out``); per-step (iterations, residual, factorizations,

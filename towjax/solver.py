@@ -276,7 +276,7 @@ def _member_of(tree, i: Array, axis: str):
 # ------------------------------------------------------------- implicit differentiation
 
 
-def _zero_tangent(x):
+def zero_tangent(x):
     """A zero tangent of the right kind (float0 for integer and boolean values)."""
     x = jnp.asarray(x)
     if jnp.issubdtype(x.dtype, jnp.inexact):
@@ -337,6 +337,63 @@ def _refine(apply_op: Callable, precondition: Callable, fresh: Callable, b: Arra
     return x
 
 
+#: A run's backward sweep keeps its carried factor while each refinement correction
+#: contracts the residual by this factor or better, and factors J at the step's
+#: solution when one does not. Measured on the paper scenario (N = 50, 5,000 steps):
+#: 0.2 (the forward chord's refresh ratio) took 9.6 corrections and 4 factorisations a
+#: step's adjoint on average, 0.05 took 4.0 corrections and 21 factorisations in all, and
+#: the sweep 30 % less time; 0.01-0.05 are within 5 % of each other.
+ADJOINT_CONTRACTION = 0.05
+
+
+def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFactor,
+                  have_factor: Array, fresh: Callable, split: Callable
+                  ) -> tuple[Array, linalg.BlockFactor]:
+    """x with J^T x = b for a run's backward sweep, and the factor to carry to the next
+    (earlier) step.
+
+    The transposed counterpart of the chord Newton loop: refinement preconditioned
+    with a factor carried from step to step (``apply_transposed``: J^T applied as the
+    residual's pullback; one transposed block solve a correction), while each
+    correction contracts the residual by :data:`ADJOINT_CONTRACTION` or better; when
+    one does not (or ``_REFINE_MAX`` do not reach ``_REFINE_RTOL``), ``fresh()`` factors
+    J at this step's solution, that factor finishes the solve and is carried on.
+    ``b`` and x are flat, in the block layout (``split``: flat -> (blocks, last)).
+    b = 0 costs nothing (a frozen step).
+    """
+    scale = jnp.max(jnp.abs(b))
+
+    def run(fac, x, r, limit, stall):
+        def cond(c):
+            return c[3] & (c[2] < limit) & (jnp.max(jnp.abs(c[1])) > _REFINE_RTOL * scale)
+
+        def body(c):
+            x, r, n, _ = c
+            x1 = x + jnp.concatenate([a.ravel() for a in
+                                      linalg.solve_transposed(fac, *split(r))])
+            r1 = b - apply_transposed(x1)
+            new, old = jnp.max(jnp.abs(r1)), jnp.max(jnp.abs(r))
+            better = new < old  # a stale factor can make things worse: keep x then
+            return (jnp.where(better, x1, x), jnp.where(better, r1, r), n + 1,
+                    new <= stall * old)
+
+        return lax.while_loop(cond, body, (x, r, jnp.int32(0), jnp.bool_(True)))[:2]
+
+    x, r = run(factor, jnp.zeros_like(b), b, jnp.where(have_factor, _REFINE_MAX, 0),
+               ADJOINT_CONTRACTION)
+    need = jnp.max(jnp.abs(r)) > _REFINE_RTOL * scale
+    factor = _maybe(need, lambda f: fresh(), factor)
+    x, _ = run(factor, x, r, jnp.where(need, 4, 0), 1.0)
+    if _ADJOINT_TAP is not None:  # tests count the sweep's factorisations
+        jax.debug.callback(_ADJOINT_TAP, need)
+    return x, factor
+
+
+#: A host callback ``tap(refreshed)`` called at every step's adjoint solve when set
+#: (tests only: it is traced into the program, so set it before compiling).
+_ADJOINT_TAP = None
+
+
 @_implicit.defjvp
 def _implicit_jvp(residual, jacobian, layout, primals, tangents):
     options, params, y_guess, z_guess, factor, have_factor = primals
@@ -372,7 +429,7 @@ def _implicit_jvp(residual, jacobian, layout, primals, tangents):
         solve=refined(linalg.solve), transpose_solve=refined(linalg.solve_transposed))
     dx = split(dx)
     dy, dz = layout.from_blocks(*dx)
-    t_out = jax.tree_util.tree_map(_zero_tangent, out)
+    t_out = jax.tree_util.tree_map(zero_tangent, out)
     return out, dataclasses.replace(t_out, y=dy, z=dz)
 
 
@@ -477,7 +534,7 @@ def _dense_jvp(residual, jacobian, tol, max_iterations, max_step, primals, tange
     dx = lax.custom_linear_solve(lambda v: J @ v, -dF,
                                  solve=lambda _, b: jnp.linalg.solve(J, b),
                                  transpose_solve=lambda _, b: jnp.linalg.solve(J.T, b))
-    t_out = jax.tree_util.tree_map(_zero_tangent, out)
+    t_out = jax.tree_util.tree_map(zero_tangent, out)
     return out, t_out._replace(x=dx)
 
 

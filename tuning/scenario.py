@@ -88,10 +88,12 @@ class Scenario:
                        initial, self.scheme, self.options, steady_passes=1)
 
     def trajectory(self, system: TowSystem | None = None, params: Any = None,
-                   initial: SteadyState | None = None, checkpoint: bool = True,
+                   initial: SteadyState | None = None, checkpoint: bool = False,
                    inputs: Any = None) -> Trajectory:
         """The closed-loop run of :meth:`problem` (traceable; nothing raised: check
-        ``status``; the steady state is solved inside, one pass, unless ``initial``)."""
+        ``status``; the steady state is solved inside, one pass, unless ``initial``).
+        Its gradient's sweep keeps every step (``checkpoint=False``: ~17 kB a step at
+        N = 100, 260 MB for 15,000 steps; one forward pass fewer than checkpointed)."""
         return solve(self.problem(system, params, inputs, initial), throw=False,
                      checkpoint=checkpoint)
 
