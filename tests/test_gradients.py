@@ -50,9 +50,11 @@ def _scenario():
 
 def _objective(tree, loop):
     system, params = tree["system"], tree["controller"]
+    # checkpoint=False: the adjoint sweep keeps every step (what the tuning objectives
+    # use); test_adjoint_sweep_and_forward_mode_agree checks it against the recomputing one.
     traj = closed_loop_run(system, dataclasses.replace(loop, params=params),
                            presets.paper_deflections(), dt=0.1, t_end=10.0,
-                           output_interval=0.5, options=OPTIONS)
+                           output_interval=0.5, options=OPTIONS, checkpoint=False)
     w = metrics.window(traj, 0.0)
     # Touches every output: depth and pitch tracking, the tension, the deflections.
     return (metrics.depth_rms(traj, 0.0) ** 2 + 1e3 * metrics.pitch_rms(traj, 0.0) ** 2
@@ -130,6 +132,7 @@ def _sphere_objective(checkpoint: bool, options=OPTIONS):
     return J, x0
 
 
+@pytest.mark.slow  # three more compilations (~60 s); the FD checks stay in the default run
 def test_adjoint_sweep_and_forward_mode_agree():
     """Reverse mode (the adjoint sweep, docs/model.md) with every step kept and with each
     output interval recomputed gives the same gradient, and <grad, v> equals the
@@ -153,17 +156,18 @@ def test_gradient_of_a_failed_run_is_finite():
     """A run whose first step fails (one Newton iteration allowed at a tolerance the
     predictor cannot meet) is frozen at its initial state: the sweep passes the frozen
     steps through (no NaN from the failed solve) and the gradient is that of the steady
-    state the run starts from, as finite differences give it."""
+    state the run starts from, as finite differences give it (the recomputing sweep,
+    ``checkpoint=True``, the default of ``towjax.solve``)."""
     from towjax.status import NOT_CONVERGED
 
     J, x0 = _sphere_objective(True, NewtonOptions(tol=1e-30, max_iterations=1))
-    value_and_grad = jax.jit(jax.value_and_grad(lambda x: J(x)[0]))
-    assert int(jax.jit(J)(x0)[1]) == NOT_CONVERGED
-    _, grad = value_and_grad(x0)
+    value_and_grad = jax.jit(jax.value_and_grad(J, has_aux=True))  # one compilation
+    (_, status), grad = value_and_grad(x0)
+    assert int(status) == NOT_CONVERGED
     for k in x0:
         g = float(grad[k])
         assert np.isfinite(g), k
         h = 1e-5 * abs(float(x0[k]))
-        fd = (float(value_and_grad({**x0, k: x0[k] + h})[0])
-              - float(value_and_grad({**x0, k: x0[k] - h})[0])) / (2 * h)
+        fd = (float(value_and_grad({**x0, k: x0[k] + h})[0][0])
+              - float(value_and_grad({**x0, k: x0[k] - h})[0][0])) / (2 * h)
         assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-8), (k, g, fd)
