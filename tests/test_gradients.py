@@ -50,11 +50,12 @@ def _scenario():
 
 def _objective(tree, loop):
     system, params = tree["system"], tree["controller"]
-    # checkpoint=False: the adjoint sweep keeps every step (what the tuning objectives
-    # use); test_adjoint_sweep_and_forward_mode_agree checks it against the recomputing one.
+    # The default sweep of solve (each output interval recomputed); the kept-steps sweep of
+    # the tuning objectives: test_gradient_of_a_failed_run_is_finite and (slow)
+    # test_adjoint_sweep_and_forward_mode_agree.
     traj = closed_loop_run(system, dataclasses.replace(loop, params=params),
                            presets.paper_deflections(), dt=0.1, t_end=10.0,
-                           output_interval=0.5, options=OPTIONS, checkpoint=False)
+                           output_interval=0.5, options=OPTIONS)
     w = metrics.window(traj, 0.0)
     # Touches every output: depth and pitch tracking, the tension, the deflections.
     return (metrics.depth_rms(traj, 0.0) ** 2 + 1e3 * metrics.pitch_rms(traj, 0.0) ** 2
@@ -156,11 +157,11 @@ def test_gradient_of_a_failed_run_is_finite():
     """A run whose first step fails (one Newton iteration allowed at a tolerance the
     predictor cannot meet) is frozen at its initial state: the sweep passes the frozen
     steps through (no NaN from the failed solve) and the gradient is that of the steady
-    state the run starts from, as finite differences give it (the recomputing sweep,
-    ``checkpoint=True``, the default of ``towjax.solve``)."""
+    state the run starts from, as finite differences give it (the sweep that keeps every
+    step, ``checkpoint=False``, as the tuning objectives run it)."""
     from towjax.status import NOT_CONVERGED
 
-    J, x0 = _sphere_objective(True, NewtonOptions(tol=1e-30, max_iterations=1))
+    J, x0 = _sphere_objective(False, NewtonOptions(tol=1e-30, max_iterations=1))
     value_and_grad = jax.jit(jax.value_and_grad(J, has_aux=True))  # one compilation
     (_, status), grad = value_and_grad(x0)
     assert int(status) == NOT_CONVERGED
