@@ -420,9 +420,10 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
         ctx = _step_context(system, scheme, old, dt, _step_inputs(inputs, loop, ctrl))
         return system, ctx, scales
 
-    # The residual's parameters P as a list of their floating-point leaves.
-    p_like = jax.eval_shape(context, carry0[0], carry0[5], th_f)
-    i_p = _float_index(p_like)
+    # The residual's parameters P as a list of their floating-point leaves; the rest of P
+    # (structure, integer leaves: the system's, the same at every step) from the start.
+    p_template = context(carry0[0], carry0[5], th_f)
+    i_p = _float_index(p_template)
 
     def params_of(old, ctrl, f):
         return _floats(context(old, ctrl, f), i_p)
@@ -441,8 +442,8 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
     def back_step(c, xs):
         ct_d, ct_th, fac, have = c
         (old, ctrl, sol_y, sol_z, keep), ct_u, k = xs
-        p_full = context(old, ctrl, th_f)
         p, pre_vjp = jax.vjp(params_of, old, ctrl, th_f)
+        p_full = _with_floats(p_template, i_p, p)  # the step's P, evaluated once
         scales = theta[2]
         y_sc = scales.y()
         z_sc, _ = system.terminal.scales(scales.tension_ref, scales.speed_ref)
