@@ -1,16 +1,21 @@
 """Benchmark of gradients through whole runs.
 
 For the full paper run (N = 50, 15,000 steps, smooth controller): forward time,
-gradient time (reverse mode, checkpointed scan, implicit differentiation of every
-Newton solve) and their ratio (target <= 4); the peak memory (resident set) of the
-gradient process (target <= 2 GB); and the cost of the same gradient by central
-finite differences for the six controller gains of the tuning demonstration
-(12 forward runs), as a ratio to the reverse-mode gradient. Each measurement
-runs in its own process (clean peak memory); times are the best of ``--repeat``
-calls after compilation.
+gradient time (reverse mode: the run's discrete adjoint sweep, docs/model.md) and
+their ratio (target <= 3); the peak memory (resident set) of the gradient process
+(target <= 2 GB); and the cost of the same gradient by central finite differences
+for the six controller gains of the tuning demonstration (12 forward runs), as a
+ratio to the reverse-mode gradient. Each measurement runs in its own process (clean
+peak memory); times are the best of ``--repeat`` calls after compilation.
+
+Both programs are compiled by a plain ``jax.jit``, as a user's objective and the
+optimisers of ``tuning/`` are (``--compile-options default``), or with
+``towjax.RUN_COMPILE_OPTIONS`` as towjax compiles its forward runs (``run``: no
+library fusions, every step's loop one kernel: faster runs, longer compiles;
+docs/performance.md).
 
     python benchmarks/bench_gradients.py [--segments 50] [--t-end 1500] [--repeat 2]
-                                         [--json PATH]
+                                         [--compile-options run|default] [--json PATH]
 
 Prints a table and writes ``benchmarks/results/gradients.json`` (or ``--json PATH``).
 """
@@ -27,7 +32,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def _measure(kind: str, segments: int, t_end: float, repeat: int) -> dict:
+def _measure(kind: str, segments: int, t_end: float, repeat: int, options: str) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -45,7 +50,11 @@ def _measure(kind: str, segments: int, t_end: float, repeat: int) -> dict:
         traj = sc.trajectory(params=paths.assign(params0, x), initial=initial)
         return tracking_objective(traj, Targets(), sc.t_from)
 
-    fn = jax.jit(loss) if kind == "forward" else jax.jit(jax.grad(loss))
+    from towjax._xla import RUN_COMPILE_OPTIONS
+
+    compiler_options = RUN_COMPILE_OPTIONS if options == "run" else None
+    fn = jax.jit(loss if kind == "forward" else jax.grad(loss),
+                 compiler_options=compiler_options)
     t0 = time.perf_counter()
     jax.block_until_ready(fn(x0))
     first = time.perf_counter() - t0
@@ -68,17 +77,22 @@ def main() -> None:
     ap.add_argument("--segments", type=int, default=50)
     ap.add_argument("--t-end", type=float, default=1500.0)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--compile-options", choices=("run", "default"), default="default",
+                    help="default: a plain jax.jit (default); run: with "
+                         "towjax.RUN_COMPILE_OPTIONS, as towjax's forward runs")
     ap.add_argument("--json", metavar="PATH", default=str(HERE / "results" / "gradients.json"),
                     help="where to write the results (default benchmarks/results/gradients.json)")
     ap.add_argument("--child", choices=("forward", "gradient"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(_measure(args.child, args.segments, args.t_end, args.repeat)))
+        print(json.dumps(_measure(args.child, args.segments, args.t_end, args.repeat,
+                                  args.compile_options)))
         return
     rows = {}
     for kind in ("forward", "gradient"):
         cmd = [sys.executable, __file__, "--child", kind, "--segments", str(args.segments),
-               "--t-end", str(args.t_end), "--repeat", str(args.repeat)]
+               "--t-end", str(args.t_end), "--repeat", str(args.repeat),
+               "--compile-options", args.compile_options]
         done = subprocess.run(cmd, capture_output=True, text=True, check=True)
         rows[kind] = json.loads(done.stdout.strip().splitlines()[-1])
     fwd, grad = rows["forward"], rows["gradient"]
@@ -86,6 +100,7 @@ def main() -> None:
     fd_s = 2 * n * fwd["seconds"]
     result = {
         "segments": args.segments, "t_end_s": args.t_end, "steps": fwd["n_steps"],
+        "compile_options": args.compile_options,
         "forward_s": fwd["seconds"], "gradient_s": grad["seconds"],
         "ratio_gradient_forward": grad["seconds"] / fwd["seconds"],
         "forward_compile_and_first_call_s": fwd["first_call_s"],
@@ -101,8 +116,8 @@ def main() -> None:
             print(f"{k:36s} {v:12.3f}")
         else:
             print(f"{k:36s} {v!s:>12s}")
-    target = (result["ratio_gradient_forward"] <= 4.0, result["gradient_peak_rss_mb"] <= 2048)
-    print(f"targets: ratio <= 4: {'met' if target[0] else 'MISSED'}; "
+    target = (result["ratio_gradient_forward"] <= 3.0, result["gradient_peak_rss_mb"] <= 2048)
+    print(f"targets: ratio <= 3: {'met' if target[0] else 'MISSED'}; "
           f"gradient memory <= 2 GB: {'met' if target[1] else 'MISSED'}")
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -19,6 +19,7 @@ compilation_cache_dir = _cache.enable()
 
 from towjax import montecarlo, presets, status  # noqa: E402, F401
 from towjax._version import __version__  # noqa: E402, F401  (towjax.__version__)
+from towjax._xla import RUN_COMPILE_OPTIONS  # noqa: E402
 from towjax.cable import Cable  # noqa: E402
 from towjax.config import RunConfig, config_from_dict, load_config  # noqa: E402
 from towjax.currents import (  # noqa: E402
@@ -94,5 +95,6 @@ __all__ = [
     "simulate",
     "steady_state",
     "validate_system",
+    "RUN_COMPILE_OPTIONS",
 ]
 

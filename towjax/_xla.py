@@ -25,11 +25,15 @@ _FLAGS = (
     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000",
 )
 
-#: Options of the compiled forward runs (``simulate``, ``montecarlo``): no YNNPACK
-#: library fusions, since a loop holding one is not compiled into one kernel (the
-#: Jacobian's reductions became such fusions, and the whole step then ran op by op,
-#: ~80 us a step at N = 100). Not process-wide: with it, gradient programs (whose
-#: backward loops then become very large kernels) compile much longer.
+#: Options of towjax's compiled forward runs (``simulate``, ``montecarlo``): no
+#: YNNPACK library fusions, since a loop holding one is not compiled into one kernel
+#: (the Jacobian's reductions became such fusions, and the whole step then ran op by
+#: op: ~80 us a step at N = 100). Not process-wide, and not for the optimisers of
+#: ``tuning/``: the loop kernels take much longer to compile. A whole-run gradient
+#: (N = 50, 15,000 steps) runs 4.8 -> 3.7 s with them but compiles 30 -> 47 s, and the
+#: L-BFGS program of ``towjax tune`` (N = 100) 56 -> 130 s, which its 12 iterations
+#: do not earn back (docs/performance.md). ``towjax.RUN_COMPILE_OPTIONS``, passed as
+#: ``jax.jit(f, compiler_options=...)``, is for objectives evaluated many times.
 RUN_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 
