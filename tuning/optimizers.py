@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import jax
@@ -308,9 +309,11 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     up to a wall: the edge of a cliff, where no Wolfe point lies before it, or a very
     steep smooth rise — the wall is located by bisection on losses alone, until the
     bracket is within 10 % of its far end; the lowest such point is then evaluated once
-    more, with its gradient. (Against a smooth rise this may end past the minimiser,
-    with sufficient decrease but without the curvature condition: status
-    ``_LS_ARMIJO``.) When no strong-Wolfe point is found the best point with
+    more, with its gradient, as one more pass of the same loop (so that the compiled
+    program holds one evaluation of the objective, not two: for a whole-run loss each
+    is a whole run and its adjoint sweep to compile). (Against a smooth rise this may
+    end past the minimiser, with sufficient decrease but without the curvature
+    condition: status ``_LS_ARMIJO``.) When no strong-Wolfe point is found the best point with
     sufficient decrease is returned (status ``_LS_ARMIJO``), if any.
 
     Returns:
@@ -324,10 +327,15 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     zero = jnp.zeros_like(f0)
     no_gradient = jnp.full_like(g0, jnp.nan)
 
-    def cond(c):
+    def searching(c):
         return (c["phase"] < 2) & (c["i"] < max_evals)
 
+    def cond(c):
+        # after the search, one more pass for the gradient at a point found on its loss
+        return searching(c) | ((c["status"] != _LS_FAIL) & ~c["res_has_g"] & ~c["final"])
+
     def body(c):
+        search = searching(c)
         bracketing = c["phase"] == 0
         edge = c["edge"]
         zoom = jnp.where(
@@ -335,14 +343,16 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
             _cubic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"], c["d_hi"]),
             jnp.where(edge, 0.5 * (c["lo"] + c["hi"]),
                       _quadratic_min(c["lo"], c["f_lo"], c["d_lo"], c["hi"], c["f_hi"])))
-        a = jnp.where(bracketing, c["a_cur"], zoom)
+        a = jnp.where(search, jnp.where(bracketing, c["a_cur"], zoom), c["res_a"])
         f_a, pullback = value_and_pullback(x + a * d)
         decrease = jnp.isfinite(f_a) & (f_a <= f0 + _C1 * a * d0)
         # the far end on the loss alone: Alg. 3.5's zoom(a_prev, a), Alg. 3.6's hi = a
         far_by_loss = ~decrease | jnp.where(bracketing, (c["i"] > 0) & (f_a >= c["f_prev"]),
                                             f_a >= c["f_lo"])
-        with_gradient = ~far_by_loss & ~edge
+        with_gradient = ~search | (~far_by_loss & ~edge)
         g_a = lax.cond(with_gradient, pullback, lambda: no_gradient)
+        # the final pass: only its loss and gradient are kept
+        final = dict(c, final=jnp.asarray(True), f_r=f_a, g_r=g_a)
         good = with_gradient & all_finite(g_a)  # a non-finite gradient: too far as well
         passed = ~far_by_loss & edge  # a lower point towards the edge, on its loss alone
         far = ~(good | passed)
@@ -378,7 +388,7 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
         status = jnp.where(wolfe, _LS_WOLFE, jnp.where(better, _LS_ARMIJO, c["status"]))
         # the best point that has its gradient: the result if the final evaluation fails
         take_g = good & take
-        return dict(
+        new = dict(
             i=c["i"] + 1, n_grad=c["n_grad"] + with_gradient.astype(jnp.int32),
             phase=phase, edge=edge_next,
             a_cur=jnp.where(extend, 2.0 * a, c["a_cur"]),
@@ -395,7 +405,9 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
             g_a=jnp.where(take_g, a, c["g_a"]), g_f=jnp.where(take_g, f_a, c["g_f"]),
             g_g=jnp.where(take_g, g_a, c["g_g"]),
             any_finite=c["any_finite"] | jnp.isfinite(f_a),
+            final=c["final"], f_r=c["f_r"], g_r=c["g_r"],
         )
+        return jax.tree_util.tree_map(partial(jnp.where, search), new, final)
 
     fail = jnp.asarray(_LS_FAIL, jnp.int32)
     carry = dict(i=jnp.zeros((), jnp.int32), n_grad=jnp.zeros((), jnp.int32),
@@ -404,17 +416,14 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
                  lo=zero, f_lo=f0, d_lo=d0, hi=zero, f_hi=f0, d_hi=d0,
                  hi_slope=jnp.asarray(True),
                  res_a=zero, res_f=f0, res_g=g0, res_has_g=jnp.asarray(True), status=fail,
-                 g_status=fail, g_a=zero, g_f=f0, g_g=g0, any_finite=jnp.asarray(False))
+                 g_status=fail, g_a=zero, g_f=f0, g_g=g0, any_finite=jnp.asarray(False),
+                 final=jnp.asarray(False), f_r=f0, g_r=g0)
     c = lax.while_loop(cond, body, carry)
 
-    # the point found on its loss alone: its gradient now
-    final = (c["status"] != _LS_FAIL) & ~c["res_has_g"]
-
-    def evaluate():
-        f, pullback = value_and_pullback(x + c["res_a"] * d)
-        return f, pullback()
-
-    f_r, g_r = lax.cond(final, evaluate, lambda: (c["res_f"], c["res_g"]))
+    # the point found on its loss alone, evaluated again with its gradient (final pass)
+    final = c["final"]
+    f_r = jnp.where(final, c["f_r"], c["res_f"])
+    g_r = jnp.where(final, c["g_r"], c["res_g"])
     ok = all_finite(f_r, g_r, jnp.linalg.norm(g_r))  # an overflowing norm is no gradient
     use = ~final | ok
     wolfe_r = jnp.abs(g_r @ d) <= -_C2 * d0
