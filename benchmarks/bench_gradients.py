@@ -50,7 +50,7 @@ def _measure(kind: str, segments: int, t_end: float, repeat: int, options: str) 
         traj = sc.trajectory(params=paths.assign(params0, x), initial=initial)
         return tracking_objective(traj, Targets(), sc.t_from)
 
-    from towjax._xla import RUN_COMPILE_OPTIONS
+    from towjax import RUN_COMPILE_OPTIONS
 
     compiler_options = RUN_COMPILE_OPTIONS if options == "run" else None
     fn = jax.jit(loss if kind == "forward" else jax.grad(loss),

@@ -100,8 +100,8 @@ def bench_plain(b: int | None, n_segments: int, t_end: float, repeat: int) -> di
     import jax
     import numpy as np
 
+    from towjax import RUN_COMPILE_OPTIONS
     from towjax import montecarlo as mc
-    from towjax._xla import RUN_COMPILE_OPTIONS
 
     system, loop, u0, kw = _setup(n_segments, t_end)
     dist = mc.default_distribution()

@@ -88,9 +88,8 @@ def run_case(body: str, mode, n_segments: int, t_end: float, repeat: int) -> dic
     import numpy as np
 
     import towjax as tj
-    from towjax import linalg, simulation
+    from towjax import RUN_COMPILE_OPTIONS, linalg, simulation
     from towjax import system as sysm
-    from towjax._xla import RUN_COMPILE_OPTIONS
     from towjax.schedules import Schedule, as_schedule
     from towjax.solver import NewtonOptions
 
