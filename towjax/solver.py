@@ -337,6 +337,15 @@ def _refine(apply_op: Callable, precondition: Callable, fresh: Callable, b: Arra
     return x
 
 
+#: The backward sweep's refinement stops when max |J^T x - b| <= ADJOINT_RTOL max |b|
+#: (a step's adjoint, like the forward Newton's tolerance of 1e-9 on its scaled
+#: residual, solved once per step). Against 1e-13 (1000x tighter) the paper run's
+#: gradient (N = 50, 15,000 steps, the six gains) changes by <= 9.2e-8 relative in each
+#: component (1.4e-9 but for the smallest, the depth loop's K_D), 9.7e-10 in norm; the
+#: sweep takes 4.4 corrections a step instead of 5.3 at 1e-12 (docs/performance.md,
+#: twelfth session). 1e-9 changes K_D by 9.3e-7.
+ADJOINT_RTOL = 1e-10
+
 #: A run's backward sweep keeps its carried factor while each refinement correction
 #: contracts the residual by this factor or better, and factors J at the step's
 #: solution when one does not. Measured on the paper scenario (N = 50, 5,000 steps):
@@ -356,7 +365,7 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
     with a factor carried from step to step (``apply_transposed``: J^T applied as the
     residual's pullback; one transposed block solve a correction), while each
     correction contracts the residual by :data:`ADJOINT_CONTRACTION` or better; when
-    one does not (or ``_REFINE_MAX`` do not reach ``_REFINE_RTOL``), ``fresh()`` factors
+    one does not (or ``_REFINE_MAX`` do not reach ``ADJOINT_RTOL``), ``fresh()`` factors
     J at this step's solution, that factor finishes the solve and is carried on.
     ``b`` and x are flat, in the block layout (``split``: flat -> (blocks, last)).
     b = 0 costs nothing (a frozen step).
@@ -365,7 +374,7 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
 
     def run(fac, x, r, limit, stall):
         def cond(c):
-            return c[3] & (c[2] < limit) & (jnp.max(jnp.abs(c[1])) > _REFINE_RTOL * scale)
+            return c[3] & (c[2] < limit) & (jnp.max(jnp.abs(c[1])) > ADJOINT_RTOL * scale)
 
         def body(c):
             x, r, n, _ = c
@@ -381,7 +390,7 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
 
     x, r = run(factor, jnp.zeros_like(b), b, jnp.where(have_factor, _REFINE_MAX, 0),
                ADJOINT_CONTRACTION)
-    need = jnp.max(jnp.abs(r)) > _REFINE_RTOL * scale
+    need = jnp.max(jnp.abs(r)) > ADJOINT_RTOL * scale
     factor = _maybe(need, lambda f: fresh(), factor)
     x, _ = run(factor, x, r, jnp.where(need, 4, 0), 1.0)
     if _ADJOINT_TAP is not None:  # tests count the sweep's factorisations
