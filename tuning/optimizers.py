@@ -208,18 +208,16 @@ def _adam_impl(fun_s, progress_s, schedule_s, x0, lr_value, b1, b2, eps, gtol, *
         (loss, aux), grad = jax.value_and_grad(f, has_aux=True)(xf)
         return loss, aux, grad
 
-    f0, aux0, g0 = value_and_grad(x)
-    gn0 = jnp.linalg.norm(g0)
-    ok0 = all_finite(f0, g0)
-    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
-    hist0 = init_history(steps, x, f0, gn0)
-    report(progress, jnp.asarray(0), f0, gn0)
-
     def cond(c):
-        return (c["reason"] == RUNNING) & (c["it"] < steps)
+        return c["start"] | ((c["reason"] == RUNNING) & (c["it"] < steps))
 
     def body(c):
+        # The first pass evaluates x0 through the loop's own evaluation (no update), so
+        # that the compiled program holds the objective once, not twice.
+        start = c["start"]
         x_new, st_new = adam_update(c["g"], c["state"], c["x"], lr, b1, b2, eps)
+        x_new = jnp.where(start, c["x"], x_new)
+        st_new = jax.tree_util.tree_map(partial(jnp.where, start), c["state"], st_new)
         f_new, aux_new, g_new = value_and_grad(x_new)
         gn_new = jnp.linalg.norm(g_new)
         ok = all_finite(f_new, g_new, x_new)
@@ -232,14 +230,31 @@ def _adam_impl(fun_s, progress_s, schedule_s, x0, lr_value, b1, b2, eps, gtol, *
         hist = record(c["hist"], it, ok, f_new, gn_new, x_new)
         out = dict(x=pick(x_new, c["x"]), state=pick(st_new, c["state"]),
                    f=pick(f_new, c["f"]), aux=pick(aux_new, c["aux"]),
-                   g=pick(g_new, c["g"]), gn=pick(gn_new, c["gn"]), it=it, reason=reason,
-                   hist=hist, n_eval=c["n_eval"] + 1)
-        report(progress, it, out["f"], out["gn"])
+                   g=pick(g_new, c["g"]), gn=pick(gn_new, c["gn"]), it=it,
+                   reason=reason.astype(jnp.int32), hist=hist, n_eval=c["n_eval"] + 1,
+                   start=jnp.asarray(False))
+        # the first point, as it is (finite or not)
+        reason0 = jnp.where(~all_finite(f_new, g_new), NONFINITE,
+                            jnp.where(gn_new <= gtol, GTOL, RUNNING)).astype(jnp.int32)
+        first = dict(c, f=f_new, aux=aux_new, g=g_new, gn=gn_new, reason=reason0,
+                     hist=record(c["hist"], c["it"], jnp.asarray(True), f_new, gn_new, x_new),
+                     n_eval=c["n_eval"] + 1, start=jnp.asarray(False))
+        out = jax.tree_util.tree_map(partial(jnp.where, start), first, out)
+        report(progress, out["it"], out["f"], out["gn"])
         return out
 
-    carry = dict(x=x, state=adam_init(x), f=f0, aux=aux0, g=g0, gn=gn0,
-                 it=jnp.zeros((), jnp.int32), reason=reason0, hist=hist0,
-                 n_eval=jnp.ones((), jnp.int32))
+    # placeholders until the first pass: NaN loss and gradient, zeros of the aux's
+    # structure (traced for its shapes only when there is one)
+    nan = jnp.asarray(jnp.nan, x.dtype)
+    aux0 = None
+    if has_aux:
+        aux0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype),
+                                      jax.eval_shape(value_and_grad, x)[1])
+    carry = dict(x=x, state=adam_init(x), f=nan, aux=aux0, g=jnp.full_like(x, jnp.nan),
+                 gn=nan, it=jnp.zeros((), jnp.int32),
+                 reason=jnp.asarray(RUNNING, jnp.int32),
+                 hist=init_history(steps, x, nan, nan), n_eval=jnp.zeros((), jnp.int32),
+                 start=jnp.asarray(True))
     c = lax.while_loop(cond, body, carry)
     report_final(progress, c["it"], c["f"], c["gn"])
     n_eval = c["n_eval"]
@@ -292,7 +307,7 @@ def _quadratic_min(a_lo, f_lo, d_lo, a_hi, f_hi):
     return jnp.where(ok, jnp.clip(a, left, right), 0.5 * (a_lo + a_hi))
 
 
-def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
+def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals, start=False):
     """Strong-Wolfe line search, Nocedal & Wright Alg. 3.5 (bracketing) + 3.6 (zoom).
 
     One ``lax.while_loop`` of at most ``max_evals`` trials (and one more evaluation at
@@ -315,6 +330,11 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     end past the minimiser, with sufficient decrease but without the curvature
     condition: status ``_LS_ARMIJO``.) When no strong-Wolfe point is found the best point with
     sufficient decrease is returned (status ``_LS_ARMIJO``), if any.
+
+    With ``start`` (traced bool; ``f0``, ``g0`` and ``d`` are then placeholders, ``d``
+    zero) there is no search: the loss and gradient at ``x`` itself are evaluated as
+    that final pass, and returned as they are, finite or not (status ``_LS_FAIL`` when
+    not): the optimiser's first point, through the same evaluation of the objective.
 
     Returns:
         ``(status, alpha, f, g, any_finite, n_values, n_gradients)``: status code, step,
@@ -410,12 +430,15 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
         return jax.tree_util.tree_map(partial(jnp.where, search), new, final)
 
     fail = jnp.asarray(_LS_FAIL, jnp.int32)
+    start = jnp.asarray(start)
     carry = dict(i=jnp.zeros((), jnp.int32), n_grad=jnp.zeros((), jnp.int32),
-                 phase=jnp.zeros((), jnp.int32), edge=jnp.asarray(False),
+                 # a start goes straight to the final pass, at res_a = 0
+                 phase=jnp.where(start, 2, 0).astype(jnp.int32), edge=jnp.asarray(False),
                  a_cur=jnp.asarray(a0, f0.dtype), a_prev=zero, f_prev=f0, d_prev=d0,
                  lo=zero, f_lo=f0, d_lo=d0, hi=zero, f_hi=f0, d_hi=d0,
                  hi_slope=jnp.asarray(True),
-                 res_a=zero, res_f=f0, res_g=g0, res_has_g=jnp.asarray(True), status=fail,
+                 res_a=zero, res_f=f0, res_g=g0, res_has_g=~start,
+                 status=jnp.where(start, _LS_ARMIJO, fail).astype(jnp.int32),
                  g_status=fail, g_a=zero, g_f=f0, g_g=g0, any_finite=jnp.asarray(False),
                  final=jnp.asarray(False), f_r=f0, g_r=g0)
     c = lax.while_loop(cond, body, carry)
@@ -425,7 +448,7 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
     f_r = jnp.where(final, c["f_r"], c["res_f"])
     g_r = jnp.where(final, c["g_r"], c["res_g"])
     ok = all_finite(f_r, g_r, jnp.linalg.norm(g_r))  # an overflowing norm is no gradient
-    use = ~final | ok
+    use = ~final | ok | start
     wolfe_r = jnp.abs(g_r @ d) <= -_C2 * d0
     status = jnp.where(final, jnp.where(ok, jnp.where(wolfe_r, _LS_WOLFE, _LS_ARMIJO),
                                         c["g_status"]), c["status"]).astype(jnp.int32)
@@ -434,29 +457,34 @@ def _wolfe_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
             jnp.where(use, g_r, c["g_g"]), c["any_finite"], c["i"] + n, c["n_grad"] + n)
 
 
-def _armijo_search(value_and_pullback, x, f0, g0, d, a0, max_evals):
+def _armijo_search(value_and_pullback, x, f0, g0, d, a0, max_evals, start=False):
     """Backtracking line search for sufficient decrease (N&W Alg. 3.1) with safeguarded
     quadratic interpolation (new step in [0.1, 0.5] times the old one; halving after a
     non-finite trial). The gradient is evaluated at the accepted point only. Same
-    arguments and return convention as :func:`_wolfe_search`."""
+    arguments (``start``: one evaluation at ``x``) and return convention as
+    :func:`_wolfe_search`."""
     d0 = g0 @ d
     no_gradient = jnp.full_like(g0, jnp.nan)
+    start = jnp.asarray(start)
+    limit = jnp.where(start, 1, max_evals)
 
     def cond(c):
-        return (c["status"] == _LS_FAIL) & (c["i"] < max_evals)
+        return (c["status"] == _LS_FAIL) & (c["i"] < limit)
 
     def body(c):
-        a = c["a"]
+        a = jnp.where(start, 0.0, c["a"])
         f_a, pullback = value_and_pullback(x + a * d)
-        decrease = jnp.isfinite(f_a) & (f_a <= f0 + _C1 * a * d0)
+        decrease = start | (jnp.isfinite(f_a) & (f_a <= f0 + _C1 * a * d0))
         g_a = lax.cond(decrease, pullback, lambda: no_gradient)
-        ok = decrease & all_finite(g_a)
+        ok = decrease & all_finite(g_a) & (~start | all_finite(f_a, jnp.linalg.norm(g_a)))
+        keep = ok | start  # a start's values are returned as they are
         a_q = -d0 * a * a / (2.0 * (f_a - f0 - d0 * a))
         shrink = jnp.isfinite(f_a) & ~decrease & jnp.isfinite(a_q)
         a_next = jnp.where(shrink, jnp.clip(a_q, 0.1 * a, 0.5 * a), 0.5 * a)
         return dict(i=c["i"] + 1, n_grad=c["n_grad"] + decrease.astype(jnp.int32),
                     a=jnp.where(ok, a, a_next),
-                    res_f=jnp.where(ok, f_a, c["res_f"]), res_g=jnp.where(ok, g_a, c["res_g"]),
+                    res_f=jnp.where(keep, f_a, c["res_f"]),
+                    res_g=jnp.where(keep, g_a, c["res_g"]),
                     status=jnp.where(ok, _LS_ARMIJO, _LS_FAIL).astype(jnp.int32),
                     any_finite=c["any_finite"] | jnp.isfinite(f_a))
 
@@ -520,7 +548,10 @@ def lbfgs(fun: Callable[[PyTree], Any], x0: PyTree, *, maxiter: int = 100, memor
     A trial's gradient is computed (the reverse pass of ``jax.vjp``, under ``lax.cond``)
     only when its loss does not reject it: a trial rejected on its loss costs a forward
     evaluation alone (with a whole-run objective, a fraction of a gradient).
-    ``History.n_values`` and ``History.n_gradients`` count both kinds.
+    ``History.n_values`` and ``History.n_gradients`` count both kinds. The loss and
+    gradient at ``x0`` are the first pass of the same loop, through the line search's
+    evaluation: the compiled program holds the objective once (for a whole-run loss,
+    one run and one adjoint sweep to compile).
 
     A pair with too little curvature (``s.y <= 1e-10 |s| |y|``, possible with
     ``"armijo"`` or an inexact Wolfe point) is skipped. Non-finite trial points shrink
@@ -582,16 +613,15 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
         return f, lambda: vjp(jnp.ones_like(f))[0]
 
     search = _wolfe_search if line_search == "wolfe" else _armijo_search
-    f0, g0 = jax.value_and_grad(loss)(x)
-    gn0 = jnp.linalg.norm(g0)
-    ok0 = all_finite(f0, g0, gn0)  # a gradient whose norm overflows is not usable either
-    reason0 = jnp.where(~ok0, NONFINITE, jnp.where(gn0 <= gtol, GTOL, RUNNING))
-    report(progress, jnp.asarray(0), f0, gn0)
 
     def cond(c):
-        return (c["reason"] == RUNNING) & (c["it"] < maxiter)
+        return c["start"] | ((c["reason"] == RUNNING) & (c["it"] < maxiter))
 
     def body(c):
+        # The first pass evaluates the loss and gradient at x0 through the line search's
+        # own evaluation (``start``), so that the compiled program holds the objective
+        # once: for a whole-run loss, one run and one adjoint sweep to compile, not two.
+        start = c["start"]
         x, f, g, gn = c["x"], c["f"], c["g"], c["gn"]
         k, head = c["k"], c["head"]
         newest = (head - 1) % memory
@@ -602,9 +632,10 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
         descent = jnp.isfinite(g @ d) & (g @ d < 0.0)
         d = jnp.where(descent, d, -jnp.minimum(1.0, 1.0 / gn) * g)
         k = jnp.where(descent, k, 0)  # bad direction: restart from steepest descent
+        d = jnp.where(start, 0.0, d)
 
         status, alpha, f_new, g_new, any_finite, n_val, n_grad = search(
-            value_and_pullback, x, f, g, d, 1.0, max_linesearch)
+            value_and_pullback, x, f, g, d, 1.0, max_linesearch, start)
         gn_new = jnp.linalg.norm(g_new)
         finite_g = jnp.isfinite(gn_new)
         ok = (status != _LS_FAIL) & finite_g
@@ -626,21 +657,33 @@ def _lbfgs_impl(fun_s, progress_s, x0, gtol, ftol, xtol, args, *, maxiter, memor
         reason = jnp.where(
             ~ok, jnp.where(any_finite & finite_g, LINESEARCH, NONFINITE),
             jnp.where(gn_new <= gtol, GTOL,
-                      jnp.where(f_tol, FTOL, jnp.where(x_tol, XTOL, RUNNING))))
+                      jnp.where(f_tol, FTOL, jnp.where(x_tol, XTOL, RUNNING)))
+        ).astype(jnp.int32)
         hist = record(c["hist"], it, ok, f_new, gn_new, x_new)
         out = dict(x=jnp.where(ok, x_new, x), f=jnp.where(ok, f_new, f),
                    g=jnp.where(ok, g_new, g), gn=jnp.where(ok, gn_new, gn), S=S, Y=Y, rho=rho,
                    k=k, head=head, it=it, reason=reason, hist=hist,
-                   n_values=c["n_values"] + n_val, n_gradients=c["n_gradients"] + n_grad)
-        report(progress, it, out["f"], out["gn"])
+                   n_values=c["n_values"] + n_val, n_gradients=c["n_gradients"] + n_grad,
+                   start=jnp.asarray(False))
+        # the first point: a gradient whose norm overflows is not usable either
+        reason0 = jnp.where(status == _LS_FAIL, NONFINITE,
+                            jnp.where(gn_new <= gtol, GTOL, RUNNING)).astype(jnp.int32)
+        first = dict(c, f=f_new, g=g_new, gn=gn_new, reason=reason0,
+                     hist=record(c["hist"], c["it"], jnp.asarray(True), f_new, gn_new, x),
+                     n_values=n_val, n_gradients=n_grad, start=jnp.asarray(False))
+        out = jax.tree_util.tree_map(partial(jnp.where, start), first, out)
+        report(progress, out["it"], out["f"], out["gn"])
         return out
 
-    carry = dict(x=x, f=f0, g=g0, gn=gn0, S=jnp.zeros((memory, n), dtype),
+    nan = jnp.asarray(jnp.nan, dtype)  # placeholders until the first pass
+    carry = dict(x=x, f=nan, g=jnp.full_like(x, jnp.nan), gn=nan,
+                 S=jnp.zeros((memory, n), dtype),
                  Y=jnp.zeros((memory, n), dtype), rho=jnp.zeros((memory,), dtype),
                  k=jnp.zeros((), jnp.int32), head=jnp.zeros((), jnp.int32),
-                 it=jnp.zeros((), jnp.int32), reason=reason0,
-                 hist=init_history(maxiter, x, f0, gn0),
-                 n_values=jnp.ones((), jnp.int32), n_gradients=jnp.ones((), jnp.int32))
+                 it=jnp.zeros((), jnp.int32), reason=jnp.asarray(RUNNING, jnp.int32),
+                 hist=init_history(maxiter, x, nan, nan),
+                 n_values=jnp.zeros((), jnp.int32), n_gradients=jnp.zeros((), jnp.int32),
+                 start=jnp.asarray(True))
     c = lax.while_loop(cond, body, carry)
     report_final(progress, c["it"], c["f"], c["gn"])
     history = make_history(c["hist"], unravel, c["it"], c["reason"], c["n_values"],
