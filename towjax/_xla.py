@@ -31,9 +31,11 @@ _FLAGS = (
 #: op: ~80 us a step at N = 100). Not process-wide, and not for the optimisers of
 #: ``tuning/``: the loop kernels take much longer to compile. A whole-run gradient
 #: (N = 50, 15,000 steps) runs 4.8 -> 3.7 s with them but compiles 30 -> 47 s, and the
-#: L-BFGS program of ``towjax tune`` (N = 100) 56 -> 130 s, which its 12 iterations
-#: do not earn back (docs/performance.md). ``towjax.RUN_COMPILE_OPTIONS``, passed as
-#: ``jax.jit(f, compiler_options=...)``, is for objectives evaluated many times.
+#: L-BFGS program of ``towjax tune`` (N = 100, measured when it held three copies of
+#: the run) 56 -> 130 s, which its 12 iterations did not earn back (docs/performance.md;
+#: not remeasured since the program holds the objective once).
+#: ``towjax.RUN_COMPILE_OPTIONS``, passed as ``jax.jit(f, compiler_options=...)``, is
+#: for objectives evaluated many times.
 RUN_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 

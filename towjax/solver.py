@@ -393,13 +393,14 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
     need = jnp.max(jnp.abs(r)) > ADJOINT_RTOL * scale
     factor = _maybe(need, lambda f: fresh(), factor)
     x, _ = run(factor, x, r, jnp.where(need, 4, 0), 1.0)
-    if _ADJOINT_TAP is not None:  # tests count the sweep's factorisations
+    if _ADJOINT_TAP is not None:  # measurements count the sweep's factorisations
         jax.debug.callback(_ADJOINT_TAP, need)
     return x, factor
 
 
 #: A host callback ``tap(refreshed)`` called at every step's adjoint solve when set
-#: (tests only: it is traced into the program, so set it before compiling).
+#: (for measurements such as docs/performance.md's refactorisation counts; no test
+#: uses it: it is traced into the program, so set it before compiling).
 _ADJOINT_TAP = None
 
 
