@@ -51,6 +51,19 @@ def test_structured_solve_matches_dense(seed, last):
     assert np.max(np.abs(got - ref)) / np.max(np.abs(ref)) < 1e-10
 
 
+@pytest.mark.parametrize("last", [6, 15])
+def test_apply_and_apply_transposed_match_dense(last):
+    rng = np.random.default_rng(3)
+    mat = random_system(rng, n_blocks=7, last=last)
+    x, x_last = rng.normal(size=(7, 6)), rng.normal(size=last)
+    dense = np.asarray(mat.dense())
+    vec = np.concatenate([x.ravel(), x_last])
+    for fn, ref in ((linalg.apply, dense @ vec), (linalg.apply_transposed, dense.T @ vec)):
+        out, out_last = fn(mat, jnp.asarray(x), jnp.asarray(x_last))
+        got = np.concatenate([np.asarray(out).ravel(), np.asarray(out_last)])
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+
+
 def test_pivoting_is_needed_and_done():
     a = jnp.array([[0.0, 1.0], [1.0, 0.0]])
     np.testing.assert_allclose(linalg.inverse_pivoted(a), np.linalg.inv(np.asarray(a)))

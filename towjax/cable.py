@@ -113,17 +113,24 @@ class NodeTerms:
     load: Array
 
 
-def node_terms(y: Array, current: Array, cable: Cable, water: Water) -> NodeTerms:
-    """The :class:`NodeTerms` of Y = (T, u, v, w, vt, vp) (..., 6) in ``current`` (..., 3)."""
-    T, vt, vp = y[..., 0], y[..., 4], y[..., 5]
+def _relative_velocity(y: Array, current: Array) -> tuple[tuple, tuple]:
+    """((cos vt, sin vt, cos vp, sin vp), (q_t, q_n, q_b)) at Y (..., 6) in ``current``
+    (..., 3): q = D^T U_c - (u, v, w), the water's velocity relative to the cable in the
+    local t, n, b axes (the columns of D, towjax.frames.cable_frame), written out: small
+    products stay elementwise (no dot in the compiled loop)."""
     vel = y[..., 1:4]
-    ct, st, cp, sp = angle_trig(vt, vp)
+    ct, st, cp, sp = angle_trig(y[..., 4], y[..., 5])
     ux, uy, uz = current[..., 0], current[..., 1], current[..., 2]
-    # q = D^T U_c - (u, v, w) with the columns t, n, b of D (towjax.frames.cable_frame),
-    # written out: small products stay elementwise (no dot in the compiled loop).
     q_t = ct * cp * ux + sp * uy - st * cp * uz - vel[..., 0]
     q_n = -ct * sp * ux + cp * uy + st * sp * uz - vel[..., 1]
     q_b = st * ux + ct * uz - vel[..., 2]
+    return (ct, st, cp, sp), (q_t, q_n, q_b)
+
+
+def node_terms(y: Array, current: Array, cable: Cable, water: Water) -> NodeTerms:
+    """The :class:`NodeTerms` of Y = (T, u, v, w, vt, vp) (..., 6) in ``current`` (..., 3)."""
+    T, vel = y[..., 0], y[..., 1:4]
+    (ct, st, cp, sp), (q_t, q_n, q_b) = _relative_velocity(y, current)
     e = cable.strain(T)
     rho = water.density
     stretch = jnp.sqrt(1.0 + e)
@@ -180,3 +187,103 @@ def cable_residual(y: Array, y_s: Array, y_t: Array, current: Array, cable: Cabl
         Also broadcasts over leading axes.
     """
     return residual_from_terms(node_terms(y, current, cable, water), y_s, y_t, cable, water)
+
+
+def load_jacobian(y: Array, current: Array, cable: Cable, water: Water) -> Array:
+    """d(load)/dY (..., 3, 6) of :func:`node_terms` at Y = (T, u, v, w, vt, vp) (..., 6)
+    in ``current`` (..., 3): the weight and drag terms differentiated by hand (the step
+    Jacobian's cable blocks, :func:`towjax.system.step_jacobian`). Columns: T, u, v, w,
+    vt, vp; rows: the load's t, n, b components (N/m per unit of each unknown)."""
+    T = y[..., 0]
+    (ct, st, cp, sp), (q_t, q_n, q_b) = _relative_velocity(y, current)
+    ux, uy, uz = current[..., 0], current[..., 1], current[..., 2]
+    zero, one = jnp.zeros_like(T), jnp.ones_like(T)
+    # d(q_t, q_n, q_b)/dY: -1 along the own velocity component, the frame's rotation
+    # along the angles (tension does not enter q).
+    dq_t = (zero, -one, zero, zero, -st * cp * ux - ct * cp * uz,
+            -ct * sp * ux + cp * uy + st * sp * uz)
+    dq_n = (zero, zero, -one, zero, st * sp * ux + ct * sp * uz,
+            -ct * cp * ux - sp * uy + st * cp * uz)
+    dq_b = (zero, zero, zero, -one, ct * ux - st * uz, zero)
+    rho = water.density
+    stretch = jnp.sqrt(1.0 + cable.strain(T))
+    d_stretch = 0.5 / (stretch * cable.EA)  # d sqrt(1 + T/EA) / dT
+    k_t = 0.5 * rho * jnp.pi * cable.diameter * cable.Cdt
+    abs_t = smooth_abs(q_t)
+    df_t = k_t * stretch * (abs_t + q_t * q_t / abs_t)  # d f_t / d q_t
+    q_perp = jnp.sqrt(q_n**2 + q_b**2 + SMOOTH_ABS_EPS**2)
+    c_n = 0.5 * rho * cable.diameter * cable.Cdn
+    k_n = c_n * q_perp * stretch
+    dk_n = [c_n * stretch * (q_n * a + q_b * b) / q_perp for a, b in zip(dq_n, dq_b, strict=True)]
+    dk_n[0] = dk_n[0] + c_n * q_perp * d_stretch
+    w0 = cable.wet_weight(water)
+    d_t = [-df_t * a for a in dq_t]
+    d_t[0] = d_t[0] - k_t * abs_t * q_t * d_stretch
+    d_t[4] = d_t[4] + w0 * ct * cp
+    d_t[5] = d_t[5] - w0 * st * sp
+    d_n = [-b * q_n - k_n * a for a, b in zip(dq_n, dk_n, strict=True)]
+    d_n[4] = d_n[4] - w0 * ct * sp
+    d_n[5] = d_n[5] - w0 * st * cp
+    d_b = [-b * q_b - k_n * a for a, b in zip(dq_b, dk_n, strict=True)]
+    d_b[4] = d_b[4] + w0 * st
+    return jnp.stack([jnp.stack(d_t, axis=-1), jnp.stack(d_n, axis=-1),
+                      jnp.stack(d_b, axis=-1)], axis=-2)
+
+
+def residual_slopes(terms: NodeTerms, cable: Cable, water: Water) -> tuple[Array, Array]:
+    """(dF/dY_s, dF/dY_t), each (..., 6, 6), of :func:`residual_from_terms` at a point
+    with ``terms``: F is affine in (Y_s, Y_t), so these depend on the point's terms only."""
+    vel, T, e, sp, cp = terms.velocity, terms.tension, terms.strain, terms.sin_vp, terms.cos_vp
+    u, v, w = vel[..., 0], vel[..., 1], vel[..., 2]
+    zero, one = jnp.zeros_like(T), jnp.ones_like(T)
+    rho, area = water.density, cable.area()
+    m = cable.mass_per_length
+    m_t = (m + cable.Ca_tangential * rho * area) * one
+    m_n = (m + cable.Ca_normal * rho * area) * one
+    one_e = 1.0 + e
+    rot = sp * v - cp * u  # the b component of the rotation's cross product per d_vt
+    d_s = [(zero, one, zero, zero, cp * w, -v),
+           (zero, zero, one, zero, -sp * w, u),
+           (zero, zero, zero, one, rot, zero),
+           (-one, zero, zero, zero, zero, zero),
+           (zero, zero, zero, zero, zero, -T),
+           (zero, zero, zero, zero, T * cp, zero)]
+    d_t = [(-one / cable.EA, zero, zero, zero, zero, zero),
+           (zero, zero, zero, zero, zero, -one_e),
+           (zero, zero, zero, zero, one_e * cp, zero),
+           (zero, m_t, zero, zero, m_t * cp * w, -m_t * v),
+           (zero, zero, m_n, zero, -m_n * sp * w, m_n * u),
+           (zero, zero, zero, m_n, m_n * rot, zero)]
+
+    def matrix(rows):
+        return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+
+    return matrix(d_s), matrix(d_t)
+
+
+def residual_state_jacobian(terms: NodeTerms, load_jac: Array, y_s: Array, y_t: Array,
+                            cable: Cable, water: Water) -> Array:
+    """dF/dY (..., 6, 6) of :func:`residual_from_terms` through the point's own terms,
+    at fixed (Y_s, Y_t); ``load_jac`` is :func:`load_jacobian` at the point."""
+    vel, T, e, sp, cp = terms.velocity, terms.tension, terms.strain, terms.sin_vp, terms.cos_vp
+    u, v, w = vel[..., 0], vel[..., 1], vel[..., 2]
+    zero = jnp.zeros_like(T)
+    rho, area = water.density, cable.area()
+    m = cable.mass_per_length
+    m_t = m + cable.Ca_tangential * rho * area
+    m_n = m + cable.Ca_normal * rho * area
+    s4, s5, t4, t5 = y_s[..., 4], y_s[..., 5], y_t[..., 4], y_t[..., 5]
+    ea = cable.EA
+    # Columns T, u, v, w, vt, vp; sin/cos of vp vary along vp only (d sp = cp, d cp = -sp).
+    rows = [
+        (zero, zero, -s5, cp * s4, zero, -sp * s4 * w),
+        (-t5 / ea, s5, zero, -sp * s4, zero, -cp * s4 * w),
+        (cp * t4 / ea, -cp * s4, sp * s4, zero, zero,
+         s4 * (cp * v + sp * u) - (1.0 + e) * sp * t4),
+        (zero, zero, -m_t * t5, m_t * cp * t4, zero, -m_t * sp * t4 * w),
+        (-s5, m_n * t5, zero, -m_n * sp * t4, zero, -m_n * cp * t4 * w),
+        (cp * s4, -m_n * cp * t4, m_n * sp * t4, zero, zero,
+         m_n * t4 * (cp * v + sp * u) - T * sp * s4),
+    ]
+    own = jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+    return own + jnp.concatenate([jnp.zeros_like(load_jac), load_jac], axis=-2)

@@ -95,6 +95,24 @@ def apply(mat: BlockTridiagonal, x: Array, x_last: Array) -> tuple[Array, Array]
     return out, mat.last_lower @ x[-1] + mat.last_diag @ x_last
 
 
+def apply_transposed(mat: BlockTridiagonal, x: Array, x_last: Array) -> tuple[Array, Array]:
+    """The product of the matrix's transpose with (x (N, 6), x_last (m,)), in the same
+    layout (the transpose is not formed; broadcast sums, as :func:`matvec`)."""
+    def t_matvec(a, v):  # a^T v over the leading axes
+        return jnp.sum(a * v[..., :, None], axis=-2)
+
+    # Block k collects diag[k]^T x[k], lower[k+1]^T x[k+1] and upper[k-1]^T x[k-1];
+    # the last row block couples to block N-1 only.
+    from_next = jnp.concatenate([t_matvec(mat.lower[1:], x[1:]),
+                                 t_matvec(mat.last_lower, x_last)[None]], axis=0)
+    from_prev = jnp.concatenate([jnp.zeros_like(x[:1]), t_matvec(mat.upper[:-1], x[:-1])],
+                                axis=0)
+    out = t_matvec(mat.diag, x) + from_next + from_prev
+    last = t_matvec(mat.last_diag, x_last)
+    top = t_matvec(mat.upper[-1], x[-1])  # upper[N-1] multiplies the last block's first six
+    return out, jnp.concatenate([last[:6] + top, last[6:]])
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class BlockFactor:

@@ -462,12 +462,15 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
         ct_state, ct_ctrl = ct_d
         ct_old, ct_ctrl_old, ct_th1, ct_p, ct_v = post_vjp(
             (ct_state, (ct_ctrl[0], ct_ctrl[1] + ct_u)))
-        # One linearisation of the residual: J^T (in the refinement) and R_P^T.
-        _, pull = jax.vjp(lambda v_, p_: residual_of(v_, p_, p_full), v, p)
-        lam, fac = adjoint_solve(lambda x: pull(x)[0], ct_v, fac, have,
-                                 lambda: linalg.factor(jacobian(*unknowns(v), p_full)),
-                                 split_blocks)
-        ct_p = [a - b for a, b in zip(ct_p, pull(lam)[1], strict=True)]
+        # J at the solution, formed (its cable blocks are written out: ~7 residual
+        # evaluations) and applied transposed in the refinement, a few multiplications a
+        # block where the residual's pullback costs ~2.3 evaluations a correction.
+        mat = jacobian(*unknowns(v), p_full)
+        lam, fac = adjoint_solve(
+            lambda x: _flat(list(linalg.apply_transposed(mat, *split_blocks(x)))), ct_v, fac,
+            have, lambda: linalg.factor(mat), split_blocks)
+        _, pull_p = jax.vjp(lambda p_: residual_of(v, p_, p_full), p)
+        ct_p = [a - b for a, b in zip(ct_p, pull_p(lam)[0], strict=True)]
         ct_old2, ct_ctrl2, ct_th2 = pre_vjp(ct_p)
         add = partial(jax.tree_util.tree_map, jnp.add)
         ct_th = add(ct_th, add(ct_th1, ct_th2))

@@ -362,8 +362,9 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
     (earlier) step.
 
     The transposed counterpart of the chord Newton loop: refinement preconditioned
-    with a factor carried from step to step (``apply_transposed``: J^T applied as the
-    residual's pullback; one transposed block solve a correction), while each
+    with a factor carried from step to step (``apply_transposed``: x -> J^T x, in a run's
+    sweep the transposed product with J formed at the step's solution; one transposed
+    block solve a correction), while each
     correction contracts the residual by :data:`ADJOINT_CONTRACTION` or better; when
     one does not (or ``_REFINE_MAX`` do not reach ``ADJOINT_RTOL``), ``fresh()`` factors
     J at this step's solution, that factor finishes the solve and is carried on.

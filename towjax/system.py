@@ -26,7 +26,15 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from towjax.cable import Cable, NodeTerms, node_terms, residual_from_terms
+from towjax.cable import (
+    Cable,
+    NodeTerms,
+    load_jacobian,
+    node_terms,
+    residual_from_terms,
+    residual_slopes,
+    residual_state_jacobian,
+)
 from towjax.currents import AbstractCurrent, UniformCurrent
 from towjax.frames import angle_trig, cable_frame
 from towjax.linalg import BlockTridiagonal
@@ -201,8 +209,8 @@ def _cable_rows(y: Array, y_old: Array, ydot_old: Array, currents: Array, known:
 
     ``y``, ``y_old``, ``ydot_old``: (M+1, 6) scaled new iterate, old values and rates;
     ``currents`` (L, M+1, 3); ``known``: node terms of the known levels, (K, M+1, ...).
-    The step's residual takes all N segments at once; its Jacobian takes one segment
-    (M = 1) at a time under ``vmap(jacfwd)``.
+    The step's residual takes all N segments at once; :func:`_cable_blocks` is its
+    Jacobian.
     """
     y = y * scales.y()
     if steady:
@@ -223,6 +231,59 @@ def _cable_rows(y: Array, y_old: Array, ydot_old: Array, currents: Array, known:
                                  jnp.broadcast_to(ds[:, None] / scales.tension_ref,
                                                   (ds.size, 3))], axis=1)
     return r * row_scale
+
+
+def _cable_blocks(y: Array, y_old: Array, ydot_old: Array, currents: Array, known: NodeTerms,
+                  ds: Array, system: TowSystem, scheme: Scheme, ctx: StepContext,
+                  scales: Scales, steady: bool) -> tuple[Array, Array]:
+    """The Jacobian of :func:`_cable_rows` by segment: (A, B), each (N, 6, 6), the
+    derivatives of segment j's scaled rows with respect to the scaled unknowns of nodes
+    j and j + 1.
+
+    Written out from the residual's structure (docs/model.md Eq. 21): F is affine in
+    (Y_s, Y_t) with coefficients of the point's node terms (:func:`towjax.cable.
+    residual_slopes`), the box average takes F at both ends of a segment, and the time
+    scheme's levels and rate are affine in the new level (scalar coefficients, from a
+    derivative of ``scheme.levels``); the node terms' own derivatives are
+    :func:`towjax.cable.load_jacobian`. A few multiplications a segment (~2 residual
+    evaluations in all) where forward-mode AD of the rows (twelve tangents) cost ~25.
+    """
+    cable, water = system.cable, system.water
+    y_sc = scales.y()
+    y_new = y * y_sc
+    if steady:
+        y_old = y_new
+    levels, rate = scheme.levels(y_old, ydot_old, y_new, ctx.inv_dt)
+    # d(level)/dY^{i+1} and d(rate)/dY^{i+1}: scalars (the schemes are affine in it).
+    slope, rate_slope = jax.jvp(
+        lambda t: scheme.levels(t if steady else 0.0 * t, 0.0 * t, t, ctx.inv_dt),
+        (jnp.zeros(()),), (jnp.ones(()),))[1]
+    terms = _level_terms(system, scheme, ctx, levels, currents, known, steady)
+    flags = scheme.known_levels()
+    weights = 0.25 * jnp.asarray(scheme.weights())  # the two ends' mean, weighted by level
+    A = B = jnp.zeros((ds.size, 6, 6))
+    for lev, (lv, tm) in enumerate(zip(levels, terms, strict=True)):
+        d_s, d_t = residual_slopes(tm, cable, water)
+        # Y_s of segment j is (Y_{j+1} - Y_j) / ds_j at this level, in F at both ends.
+        ds_part = (d_s[:-1] + d_s[1:]) * (slope[lev] / ds)[:, None, None]
+        A = A + weights[lev] * (rate_slope * d_t[:-1] - ds_part)
+        B = B + weights[lev] * (rate_slope * d_t[1:] + ds_part)
+        if flags[lev] and not steady:
+            continue  # a known level's terms do not move with the new level
+        load_jac = load_jacobian(lv, currents[lev], cable, water)
+        ys = (lv[1:] - lv[:-1]) / ds[:, None]
+
+        def own(end, tm=tm, load_jac=load_jac, ys=ys):  # dF/dY through one end's terms
+            return residual_state_jacobian(jax.tree_util.tree_map(lambda a: a[end], tm),
+                                           load_jac[end], ys, rate[end], cable, water)
+
+        A = A + weights[lev] * slope[lev] * own(slice(None, -1))  # node j
+        B = B + weights[lev] * slope[lev] * own(slice(1, None))  # node j + 1
+    row_scale = jnp.concatenate([jnp.broadcast_to(ds[:, None] / scales.speed_ref, (ds.size, 3)),
+                                 jnp.broadcast_to(ds[:, None] / scales.tension_ref,
+                                                  (ds.size, 3))], axis=1)
+    scale = row_scale[:, :, None] * y_sc
+    return A * scale, B * scale
 
 
 def _terminal_residual(y0, z, system, scheme, ctx, scales, steady):
@@ -289,21 +350,6 @@ def _pieces(system: TowSystem, scheme: Scheme, ctx: StepContext, scales: Scales,
     return cable_rows, data, ds, ship, term
 
 
-def _segment_pairs(data):
-    """Per-segment views of node data, for ``vmap`` over segments: (N+1, ...) arrays become
-    (N, 2, ...), and (L, N+1, ...) ones (per level) (N, L, 2, ...)."""
-    y_old, ydot_old, currents, known = data
-
-    def nodes(a):
-        return jnp.stack([a[:-1], a[1:]], axis=1)
-
-    def per_level(a):
-        return jnp.moveaxis(jnp.stack([a[:, :-1], a[:, 1:]], axis=2), 1, 0)
-
-    return (nodes(y_old), nodes(ydot_old), per_level(currents),
-            jax.tree_util.tree_map(per_level, known))
-
-
 def step_residual(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx: StepContext,
                   scales: Scales, steady: bool = False) -> tuple[Array, Array]:
     """Scaled residual of one step at trial unknowns, in the solver's row ordering.
@@ -327,14 +373,12 @@ def step_residual(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx
 
 def step_jacobian(x_y: Array, x_z: Array, system: TowSystem, scheme: Scheme, ctx: StepContext,
                   scales: Scales, steady: bool = False) -> BlockTridiagonal:
-    """Jacobian of :func:`step_residual`: per-segment blocks by forward-mode AD
-    (``vmap`` of ``jacfwd`` over segments, the same rows as the residual), arranged
-    block-tridiagonally."""
+    """Jacobian of :func:`step_residual`, arranged block-tridiagonally: the cable's
+    segment blocks written out (:func:`_cable_blocks`), the ship's and the terminal's
+    rows by forward-mode AD."""
     cable_rows, data, ds, ship, term = _pieces(system, scheme, ctx, scales, steady)
-    # One segment (two nodes) at a time: d(rows)/d(node j, node j+1), (N, 6, 2, 6).
-    AB = jax.vmap(jax.jacfwd(lambda y2, *d: cable_rows(y2, *d)[0]))(
-        jnp.stack([x_y[:-1], x_y[1:]], axis=1), *_segment_pairs(data), ds[:, None])
-    A, B = AB[:, :, 0], AB[:, :, 1]
+    # d(rows of segment j)/d(node j), d(...)/d(node j+1): (N, 6, 6) each.
+    A, B = _cable_blocks(x_y, *data, ds, system, scheme, ctx, scales, steady)
     Js = jax.jacfwd(ship)(x_y[-1])
     P, Q = jax.jacfwd(term, argnums=(0, 1))(x_y[0], x_z)
     Ar, Br = A[::-1], B[::-1]
