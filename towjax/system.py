@@ -227,10 +227,15 @@ def _cable_rows(y: Array, y_old: Array, ydot_old: Array, currents: Array, known:
                             system.water)
     weights = 0.25 * jnp.asarray(scheme.weights())  # the two ends' mean, weighted by level
     r = jnp.sum(weights[:, None, None, None] * F, axis=(0, 1))
-    row_scale = jnp.concatenate([jnp.broadcast_to(ds[:, None] / scales.speed_ref, (ds.size, 3)),
-                                 jnp.broadcast_to(ds[:, None] / scales.tension_ref,
-                                                  (ds.size, 3))], axis=1)
-    return r * row_scale
+    return r * _row_scale(ds, scales)
+
+
+def _row_scale(ds: Array, scales: Scales) -> Array:
+    """(N, 6) scales of the segments' rows: ds_j / U_ref (compatibility), ds_j / T_ref
+    (momentum)."""
+    return jnp.concatenate([jnp.broadcast_to(ds[:, None] / scales.speed_ref, (ds.size, 3)),
+                            jnp.broadcast_to(ds[:, None] / scales.tension_ref, (ds.size, 3))],
+                           axis=1)
 
 
 def _cable_blocks(y: Array, y_old: Array, ydot_old: Array, currents: Array, known: NodeTerms,
@@ -279,10 +284,7 @@ def _cable_blocks(y: Array, y_old: Array, ydot_old: Array, currents: Array, know
 
         A = A + weights[lev] * slope[lev] * own(slice(None, -1))  # node j
         B = B + weights[lev] * slope[lev] * own(slice(1, None))  # node j + 1
-    row_scale = jnp.concatenate([jnp.broadcast_to(ds[:, None] / scales.speed_ref, (ds.size, 3)),
-                                 jnp.broadcast_to(ds[:, None] / scales.tension_ref,
-                                                  (ds.size, 3))], axis=1)
-    scale = row_scale[:, :, None] * y_sc
+    scale = _row_scale(ds, scales)[:, :, None] * y_sc
     return A * scale, B * scale
 
 
