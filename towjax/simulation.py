@@ -400,7 +400,8 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
     R(s, P) = 0 -> new level) the cotangent of the new level goes back through the
     explicit part, the solution's cotangent through the transposed Jacobian,
     J^T lam = s_bar (:func:`towjax.solver.adjoint_solve`: refinement with a factor
-    carried from step to step, like the forward chord Newton), and P_bar -= R_P^T lam
+    carried from step to step, like the forward chord Newton, started from the later
+    step's lam), and P_bar -= R_P^T lam
     through the context to the old level and the parameters. Nothing of the forward
     solve's iterations is differentiated or stored.
     """
@@ -440,7 +441,7 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
         return _flat(list(residual(y, z, _with_floats(p_full, i_p, p))))
 
     def back_step(c, xs):
-        ct_d, ct_th, fac, have = c
+        ct_d, ct_th, fac, have, lam_later = c
         (old, ctrl, sol_y, sol_z, keep), ct_u, k = xs
         p, pre_vjp = jax.vjp(params_of, old, ctrl, th_f)
         p_full = _with_floats(p_template, i_p, p)  # the step's P, evaluated once
@@ -464,32 +465,35 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
             (ct_state, (ct_ctrl[0], ct_ctrl[1] + ct_u)))
         # J at the solution, formed (its cable blocks are written out: ~7 residual
         # evaluations) and applied transposed in the refinement, a few multiplications a
-        # block where the residual's pullback costs ~2.3 evaluations a correction.
+        # block where the residual's pullback costs ~2.3 evaluations a correction. The
+        # refinement starts from the later step's lam when that is closer.
         mat = jacobian(*unknowns(v), p_full)
         lam, fac = adjoint_solve(
             lambda x: _flat(list(linalg.apply_transposed(mat, *split_blocks(x)))), ct_v, fac,
-            have, lambda: linalg.factor(mat), split_blocks)
+            have, lambda: linalg.factor(mat), split_blocks, guess=lam_later)
         _, pull_p = jax.vjp(lambda p_: residual_of(v, p_, p_full), p)
         ct_p = [a - b for a, b in zip(ct_p, pull_p(lam)[0], strict=True)]
         ct_old2, ct_ctrl2, ct_th2 = pre_vjp(ct_p)
         add = partial(jax.tree_util.tree_map, jnp.add)
         ct_th = add(ct_th, add(ct_th1, ct_th2))
-        return (add(ct_old, ct_old2), add(ct_ctrl_old, ct_ctrl2)), ct_th, fac, jnp.bool_(True)
+        return ((add(ct_old, ct_old2), add(ct_ctrl_old, ct_ctrl2)), ct_th, fac, jnp.bool_(True),
+                lam)
 
     def back_interval(c, xs):
-        ct_d, ct_th, fac, have = c
+        ct_d, ct_th, fac, have, lam_later = c
         k, ct_state_k, ct_u_k, saved_k = xs
         ct_state = jax.tree_util.tree_map(jnp.add, ct_d[0], ct_state_k)
         # Not one loop kernel with the steps inside (as in _interval): compile time.
         ct_d = (dataclasses.replace(ct_state, time=outer_loop_boundary(ct_state.time)), ct_d[1])
         if not store:  # checkpointed: this interval's steps again, forward
             saved_k = _interval(theta, scheme, every, True)(saved_k, k)[1][2]
-        c = (ct_d, ct_th, fac, have)
+        c = (ct_d, ct_th, fac, have, lam_later)
         c, _ = lax.scan(lambda c, xs: (back_step(c, xs), None), c,
                         (saved_k, ct_u_k, k * every + jnp.arange(every)), reverse=True)
         return c, None
 
-    init = (ct_final, [jnp.zeros_like(a) for a in th_f], carry_f[1], carry_f[2])
+    lam0 = jnp.zeros(carry0[0].y.size + carry0[0].z.size)
+    init = (ct_final, [jnp.zeros_like(a) for a in th_f], carry_f[1], carry_f[2], lam0)
     (ct_d, ct_th, *_), _ = lax.scan(
         back_interval, init, (k0 + jnp.arange(n_out), ct_states, ct_defl, saved),
         reverse=True)

@@ -356,8 +356,8 @@ ADJOINT_CONTRACTION = 0.05
 
 
 def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFactor,
-                  have_factor: Array, fresh: Callable, split: Callable
-                  ) -> tuple[Array, linalg.BlockFactor]:
+                  have_factor: Array, fresh: Callable, split: Callable,
+                  guess: Array | None = None) -> tuple[Array, linalg.BlockFactor]:
     """x with J^T x = b for a run's backward sweep, and the factor to carry to the next
     (earlier) step.
 
@@ -369,9 +369,17 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
     one does not (or ``_REFINE_MAX`` do not reach ``ADJOINT_RTOL``), ``fresh()`` factors
     J at this step's solution, that factor finishes the solve and is carried on.
     ``b`` and x are flat, in the block layout (``split``: flat -> (blocks, last)).
-    b = 0 costs nothing (a frozen step).
+    ``guess``: a starting x (in a run's sweep the later step's x), taken when its
+    residual b - J^T guess is smaller than b (one product more; at the paper's N = 50
+    it saves one correction of ~4.5 a step), else the refinement starts from 0.
+    b = 0 costs no correction (a frozen step).
     """
     scale = jnp.max(jnp.abs(b))
+    x0, r0 = jnp.zeros_like(b), b
+    if guess is not None:
+        r_guess = b - apply_transposed(guess)
+        take = jnp.max(jnp.abs(r_guess)) < scale
+        x0, r0 = jnp.where(take, guess, x0), jnp.where(take, r_guess, r0)
 
     def run(fac, x, r, limit, stall):
         def cond(c):
@@ -389,8 +397,7 @@ def adjoint_solve(apply_transposed: Callable, b: Array, factor: linalg.BlockFact
 
         return lax.while_loop(cond, body, (x, r, jnp.int32(0), jnp.bool_(True)))[:2]
 
-    x, r = run(factor, jnp.zeros_like(b), b, jnp.where(have_factor, _REFINE_MAX, 0),
-               ADJOINT_CONTRACTION)
+    x, r = run(factor, x0, r0, jnp.where(have_factor, _REFINE_MAX, 0), ADJOINT_CONTRACTION)
     need = jnp.max(jnp.abs(r)) > ADJOINT_RTOL * scale
     factor = _maybe(need, lambda f: fresh(), factor)
     x, _ = run(factor, x, r, jnp.where(need, 4, 0), 1.0)
