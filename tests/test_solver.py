@@ -88,8 +88,11 @@ def test_adjoint_solve_with_a_stale_factor_and_a_guess():
         guess))
     stale = linalg.factor(near(1e-3))
     noise = rng.normal(size=b.shape)
-    same = lambda f, g: all(np.array_equal(a, c) for a, c in zip(  # noqa: E731
-        jax.tree_util.tree_leaves(f), jax.tree_util.tree_leaves(g), strict=True))
+
+    def same(f, g):
+        return all(np.array_equal(a, c) for a, c in zip(
+            jax.tree_util.tree_leaves(f), jax.tree_util.tree_leaves(g), strict=True))
+
     for guess in (np.zeros_like(b), want + 1e-4 * noise * np.abs(want).max(), 1e3 * noise):
         x, fac = solve(stale, jnp.asarray(guess))
         assert np.abs(np.asarray(x) - want).max() <= 1e-9 * np.abs(want).max()

@@ -492,7 +492,7 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
                         (saved_k, ct_u_k, k * every + jnp.arange(every)), reverse=True)
         return c, None
 
-    lam0 = jnp.zeros(carry0[0].y.size + carry0[0].z.size)
+    lam0 = jnp.zeros_like(_flat(list(to_blocks(carry0[0].y, carry0[0].z))))
     init = (ct_final, [jnp.zeros_like(a) for a in th_f], carry_f[1], carry_f[2], lam0)
     (ct_d, ct_th, *_), _ = lax.scan(
         back_interval, init, (k0 + jnp.arange(n_out), ct_states, ct_defl, saved),
