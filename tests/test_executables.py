@@ -99,6 +99,36 @@ def test_kept_function_concrete_traced_and_differentiated():
         _scaled(x, 1.0)  # the static argument is required, as for jax.jit
 
 
+@kept(compiler_options={"xla_backend_optimization_level": 0})
+def _cubed_unoptimised(x):
+    return jnp.sin(x) ** 3
+
+
+@kept(compiler_options={"xla_no_such_option_here": 1})
+def _cubed_with_a_bad_option(x):
+    return jnp.sin(x) ** 3
+
+
+def test_kept_function_compiles_with_its_options():
+    """The options reach XLA (an unknown one is refused by it) and are part of the key
+    (the same function body compiled with other options is another program)."""
+    x = jnp.linspace(0.0, 1.0, 7)
+    before = dict(_executables.STATS)
+    np.testing.assert_allclose(_cubed_unoptimised(x), np.sin(np.asarray(x)) ** 3, rtol=1e-14)
+    assert _executables.STATS["compiled"] + _executables.STATS["disk"] == (
+        before["compiled"] + before["disk"] + 1)
+    with pytest.raises(Exception, match="xla_no_such_option_here"):
+        _cubed_with_a_bad_option(x)
+    def build():
+        return jax.jit(jnp.cos).lower(x), None
+
+    opt = {"xla_backend_optimization_level": 0}
+    first = _executables.compiled_call("tests.cos", (x,), {}, build)[2]
+    other = _executables.compiled_call("tests.cos", (x,), {}, build, compiler_options=opt)[2]
+    again = _executables.compiled_call("tests.cos", (x,), {}, build, compiler_options=opt)[2]
+    assert first != "memory" and other != "memory" and again == "memory"
+
+
 def test_key_follows_jax_settings_that_change_a_trace():
     base = _key("f", "", ((jnp.zeros(3),), {}), {})[0]
     with jax.numpy_dtype_promotion("strict"):

@@ -379,13 +379,16 @@ class kept_jit:  # noqa: N801 (used like the decorator it wraps)
     """``jax.jit(fn, static_argnames=...)`` whose concrete calls use :func:`compiled_call`.
 
     Traced calls, and calls under ``jax.disable_jit`` or JAX's NaN/Inf debugging, go
-    to the plain ``jax.jit`` (:attr:`jitted`).
+    to the plain ``jax.jit`` (:attr:`jitted`). ``compiler_options``: XLA options of the
+    concrete calls' compilation (part of the key).
     """
 
-    def __init__(self, fn, static_argnames: tuple[str, ...] = ()):
+    def __init__(self, fn, static_argnames: tuple[str, ...] = (),
+                 compiler_options: dict | None = None):
         functools.update_wrapper(self, fn)
         self.jitted = jax.jit(fn, static_argnames=static_argnames)
         self.static_argnames = tuple(static_argnames)
+        self.compiler_options = compiler_options
         self._signature = inspect.signature(fn)
         self._name = f"{fn.__module__}.{fn.__qualname__}"
 
@@ -398,12 +401,15 @@ class kept_jit:  # noqa: N801 (used like the decorator it wraps)
         dynamic = {k: v for k, v in bound.arguments.items() if k not in self.static_argnames}
         static = {k: v for k, v in bound.arguments.items() if k in self.static_argnames}
         compiled, _, _ = compiled_call(
-            self._name, dynamic, static, lambda: (self.jitted.lower(**dynamic, **static), None))
+            self._name, dynamic, static, lambda: (self.jitted.lower(**dynamic, **static), None),
+            compiler_options=self.compiler_options)
         return compiled(**dynamic)
 
 
-def kept(fn=None, *, static_argnames: tuple[str, ...] = ()):
-    """Decorator form of :class:`kept_jit` (``@kept`` or ``@kept(static_argnames=...)``)."""
+def kept(fn=None, *, static_argnames: tuple[str, ...] = (), compiler_options: dict | None = None):
+    """Decorator form of :class:`kept_jit` (``@kept`` or ``@kept(static_argnames=...,
+    compiler_options=...)``)."""
     if fn is None:
-        return functools.partial(kept_jit, static_argnames=static_argnames)
-    return kept_jit(fn, static_argnames=static_argnames)
+        return functools.partial(kept_jit, static_argnames=static_argnames,
+                                 compiler_options=compiler_options)
+    return kept_jit(fn, static_argnames=static_argnames, compiler_options=compiler_options)

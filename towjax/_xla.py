@@ -38,6 +38,14 @@ _FLAGS = (
 #: for objectives evaluated many times.
 RUN_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
+#: Options of the programs a command runs once or a few times, whose run takes
+#: milliseconds and whose compile takes seconds (the steady state's first guess and
+#: polish, the trim's shooting Jacobian): LLVM's lowest optimisation level. The steady
+#: state's polish of the paper's vehicle (N = 100) compiles in ~7 s instead of ~15 s
+#: and runs in ~50 ms instead of ~40 (docs/performance.md). Traced calls of the same
+#: functions (inside a run, a gradient, a batch) are compiled with their caller.
+ONCE_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0}
+
 
 def cpu_device_count() -> int:
     """The number of CPU devices to ask for (``TOWJAX_CPU_DEVICES`` or the usable cores)."""

@@ -23,6 +23,7 @@ import numpy as np
 from jax import Array, lax
 
 from towjax._executables import kept
+from towjax._xla import ONCE_COMPILE_OPTIONS
 from towjax.cable import cable_residual
 from towjax.checks import must_trace
 from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError, TowjaxError
@@ -123,7 +124,7 @@ def _context(system: TowSystem, scheme: Scheme, old: State, inputs: Array) -> St
         known=no_known_levels(system, old))
 
 
-@kept(static_argnames=("scheme",))
+@kept(static_argnames=("scheme",), compiler_options=ONCE_COMPILE_OPTIONS)
 def polish(system: TowSystem, guess: State, scales: Scales, inputs: Array, scheme: Scheme,
            options: NewtonOptions):
     """Newton on the discrete steady equations from ``guess``; returns (state, result)."""
@@ -169,7 +170,7 @@ def _guess(system: TowSystem, rel: Array, z: Array) -> tuple[State, Scales]:
     return state, scales
 
 
-@kept
+@kept(compiler_options=ONCE_COMPILE_OPTIONS)
 def _first_guess(system: TowSystem, body_position: Array, inputs: Array):
     """One shooting pass and the guess it gives, as one compiled program; also how far
     the body moved (m) and the smallest tension on the way (N)."""
@@ -182,7 +183,7 @@ def _first_guess(system: TowSystem, body_position: Array, inputs: Array):
     return state, scales, new_body, moved, T0, j, t_min
 
 
-@kept
+@kept(compiler_options=ONCE_COMPILE_OPTIONS)
 def _current_change(system: TowSystem, a: Array, b: Array) -> Array:
     """max |current(a) - current(b)| over node positions a, b (N+1, 3), m/s, at t = 0."""
     def at(p):

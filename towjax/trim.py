@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from towjax import _executables
+from towjax._xla import ONCE_COMPILE_OPTIONS
 from towjax.checks import is_traced, must_trace
 from towjax.errors import ConfigError, ConvergenceError
 from towjax.solver import dense_root
@@ -129,7 +130,7 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
         # kept on disk when ``make`` is a towjax function (towjax._executables)
         compiled, _, _ = _executables.compiled_call(
             "towjax.trim.shooting_jacobian", (p, prm), dict(make=make, select=select),
-            lambda: (_JACOBIANS[key].lower(p, prm), None))
+            lambda: (_JACOBIANS[key].lower(p, prm), None), compiler_options=ONCE_COMPILE_OPTIONS)
         return compiled(p, prm)
 
     last = {"evaluations": 0}  # the outputs of the latest evaluation: at the solution
