@@ -55,6 +55,20 @@ def test_solve_of_constants_inside_jit_takes_the_traced_path(concrete):
     np.testing.assert_allclose(traced.y, concrete.y, rtol=1e-12, atol=1e-9)
 
 
+def test_a_given_initial_states_ok_is_reported_concrete_and_traced(concrete):
+    """A run from a given steady state reports that state's ``ok`` as ``steady_ok`` on
+    both paths (what a Monte Carlo chunk does with the steady states it solved apart)."""
+    ss = tj.steady_state(sphere_system(8, ship=SHIP))
+    bad = dataclasses.replace(ss, ok=jnp.asarray(False))
+    run = jax.jit(lambda initial: tj.solve(_problem(initial=initial)))
+    for initial, ok in ((ss, True), (bad, False)):
+        traced = run(initial).to_numpy()
+        plain = tj.solve(_problem(initial=initial), throw=False)
+        assert bool(traced.steady_ok) == bool(plain.steady_ok) == ok
+        np.testing.assert_allclose(traced.y, concrete.y, rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(plain.y, concrete.y)
+
+
 def test_simulate_and_closed_loop_run_are_wrappers_of_solve(concrete):
     system = sphere_system(8, ship=SHIP)
     ss = tj.steady_state(system)

@@ -121,11 +121,11 @@ def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
 
 def _solve_traced(problem: Problem, n_out: int, every: int, checkpoint: bool) -> Trajectory:
     system, sched = problem.system, problem.schedule
-    initial, steady_ok = problem.initial, jnp.bool_(True)
+    initial = problem.initial
     if initial is None:
         initial = steady_state(system, inputs=problem.inputs, scheme=problem.scheme,
                                passes=problem.steady_passes or 1, raise_on_failure=False)
-        steady_ok = initial.ok
+    steady_ok = initial.ok  # a given initial state's too, as on concrete values
     state0 = initial.state
     states, stats, status, failure = rollout(
         system, state0, initial.scales, jnp.asarray(problem.dt), sched, problem.options,

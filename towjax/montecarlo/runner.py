@@ -19,7 +19,7 @@ from jax.sharding import PartitionSpec as P
 
 from towjax import _executables, paths
 from towjax import metrics as _metrics
-from towjax._xla import RUN_COMPILE_OPTIONS
+from towjax._xla import ONCE_COMPILE_OPTIONS, RUN_COMPILE_OPTIONS
 from towjax.errors import ConfigError
 from towjax.montecarlo.distributions import (
     ScenarioDistribution,
@@ -34,6 +34,7 @@ from towjax.progress import ProgressBar
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions
 from towjax.status import OK
+from towjax.steady import SteadyState, steady_state
 
 #: Name of the ``vmap`` axis of a chunk (the Newton solves' ``batch_axis``).
 BATCH_AXIS = "batch"
@@ -88,12 +89,22 @@ def _measures(traj, spec: RunSpec) -> tuple[dict, dict]:
 
 
 def _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec: RunSpec,
-             checkpoint: bool = False):
+             checkpoint: bool = False, initial: SteadyState | None = None):
     sys_i, loop_i = scenario(system, loop, distribution, theta, key, spec.t_end)
     traj = solve(Problem(sys_i, spec.dt, spec.t_end, spec.output_interval, inputs, loop_i,
-                         scheme=scheme, options=options, steady_passes=spec.steady_passes),
+                         initial, scheme=scheme, options=options,
+                         steady_passes=spec.steady_passes),
                  throw=False, checkpoint=checkpoint)
     return _measures(traj, spec)
+
+
+def _steady_one(system, loop, inputs, distribution, options, scheme, theta, key,
+                spec: RunSpec) -> SteadyState:
+    """The steady state :func:`_run_one` starts from when it is given none."""
+    del options
+    sys_i, _ = scenario(system, loop, distribution, theta, key, spec.t_end)
+    return steady_state(sys_i, inputs=inputs, scheme=scheme, passes=spec.steady_passes,
+                        raise_on_failure=False)
 
 
 def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
@@ -101,7 +112,8 @@ def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
                  options: NewtonOptions | None = None, scheme: Scheme | None = None,
                  checkpoint: bool = False):
     """One scenario on its own, unbatched (traceable; what :func:`montecarlo` runs for
-    each member of a batch, and what robust tuning differentiates): ``(measures,
+    each member of a batch, there with the steady state compiled as a program of its
+    own, and what robust tuning differentiates): ``(measures,
     series)`` dicts of the run with parameters ``theta`` and current key ``key`` (both
     from :func:`draw`). ``checkpoint``: the run's output intervals are checkpointed for
     reverse mode (:func:`towjax.simulation.rollout`)."""
@@ -111,22 +123,41 @@ def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
                     checkpoint)
 
 
-def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, spec, lanes):
-    """A device's share of a chunk: ``vmap`` over ``lanes`` scenarios at a time (the
-    groups one after another with ``lax.map``); one lane is the unbatched run of each
-    scenario in turn (no ``vmap``: each scenario's Newton iterations are its own)."""
+def _scenarios(one, lanes: int, batched: tuple):
+    """``one`` over the scenarios of ``batched`` (leading axis: scenario): ``vmap`` over
+    ``lanes`` scenarios at a time (the groups one after another with ``lax.map``); one
+    lane is each scenario unbatched in turn (no ``vmap``: each scenario's Newton
+    iterations are its own)."""
+    if lanes == 1:
+        return jax.lax.map(lambda b: one(*b), batched)
+    vmapped = jax.vmap(one, axis_name=BATCH_AXIS)
+    m = jax.tree_util.tree_leaves(batched)[0].shape[0]
+    if lanes >= m:
+        return vmapped(*batched)
+    group = lambda a: a.reshape(m // lanes, lanes, *a.shape[1:])  # noqa: E731
+    out = jax.lax.map(lambda b: vmapped(*b), jax.tree_util.tree_map(group, batched))
+    return jax.tree_util.tree_map(lambda a: a.reshape(m, *a.shape[2:]), out)
+
+
+def _batch_steady(system, loop, inputs, distribution, options, scheme, thetas, keys, spec,
+                  lanes):
+    """The steady states of a device's share of a chunk (:func:`_steady_one`)."""
+    one = partial(_steady_one, system, loop, inputs, distribution, options, scheme, spec=spec)
+    return _scenarios(one, lanes, (thetas, keys))
+
+
+def _batch(system, loop, inputs, distribution, options, scheme, thetas, keys, initials, spec,
+           lanes):
+    """The runs of a device's share of a chunk from their steady states ``initials``
+    (:func:`_batch_steady`: a program of its own, compiled for a single evaluation)."""
     # one lane has no vmap axis to name
     opts = dataclasses.replace(options, batch_axis=None if lanes == 1 else BATCH_AXIS)
-    one = partial(_run_one, system, loop, inputs, distribution, opts, scheme, spec=spec)
-    if lanes == 1:
-        return jax.lax.map(lambda tk: one(*tk), (thetas, keys))
-    vmapped = jax.vmap(one, axis_name=BATCH_AXIS)
-    m = keys.shape[0]
-    if lanes >= m:
-        return vmapped(thetas, keys)
-    group = lambda a: a.reshape(m // lanes, lanes, *a.shape[1:])  # noqa: E731
-    out = jax.lax.map(lambda tk: vmapped(*tk), jax.tree_util.tree_map(group, (thetas, keys)))
-    return jax.tree_util.tree_map(lambda a: a.reshape(m, *a.shape[2:]), out)
+
+    def one(theta, key, initial):
+        return _run_one(system, loop, inputs, distribution, opts, scheme, theta, key, spec,
+                        initial=initial)
+
+    return _scenarios(one, lanes, (thetas, keys, initials))
 
 
 def _strong(tree):
@@ -141,27 +172,28 @@ def _strong(tree):
     return jax.tree_util.tree_map(leaf, tree)
 
 
-def _compiled(spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple):
-    """The compiled chunk program for ``spec``, ``mesh`` and these argument shapes:
-    compiled once per process, and kept on disk under a key of those
-    (:mod:`towjax._executables`: a second process loads it without tracing)."""
+def _compiled(batch, spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple,
+              options: dict):
+    """The compiled chunk program ``batch`` (:func:`_batch_steady` or :func:`_batch`) for
+    ``spec``, ``mesh`` and these argument shapes (six shared, the rest split over the
+    mesh), compiled with XLA ``options``: once per process, and kept on disk under a key
+    of those (:mod:`towjax._executables`: a second process loads it without tracing)."""
     t0 = time.perf_counter()
 
     def build():
-        fn = partial(_batch, spec=spec, lanes=lanes)
+        fn = partial(batch, spec=spec, lanes=lanes)
         if mesh is not None:
-            rep = P()
-            fn = jax.shard_map(fn, mesh=mesh, in_specs=(rep,) * 6 + (P(MESH_AXIS), P(MESH_AXIS)),
+            fn = jax.shard_map(fn, mesh=mesh,
+                               in_specs=(P(),) * 6 + (P(MESH_AXIS),) * (len(args) - 6),
                                out_specs=P(MESH_AXIS), check_vma=False)
         return jax.jit(fn).lower(*args), None
 
     compiled, _, how = _executables.compiled_call(
-        "towjax.montecarlo.runner._batch", args,
+        f"towjax.montecarlo.runner.{batch.__name__}", args,
         # the mesh by its axes (its devices are the program's devices, below)
         dict(spec=spec, mesh=None if mesh is None else (mesh.axis_names, mesh.devices.shape),
              lanes=lanes), build,
-        devices=None if mesh is None else list(mesh.devices.flat),
-        compiler_options=RUN_COMPILE_OPTIONS)
+        devices=None if mesh is None else list(mesh.devices.flat), compiler_options=options)
     return compiled, 0.0 if how == "memory" else time.perf_counter() - t0
 
 
@@ -288,13 +320,21 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
 
     t_start = time.perf_counter()
     ks0, th0 = device_args(0)
-    compiled, compile_s = _compiled(spec, mesh, lanes, (*base, th0, ks0))
+    # The steady states (run once a scenario, in milliseconds) compiled apart from the
+    # runs, for a single evaluation: the chunk's program compiles in less time.
+    steady, compile_s = _compiled(_batch_steady, spec, mesh, lanes, (*base, th0, ks0),
+                                  ONCE_COMPILE_OPTIONS)
+    initials0 = steady(*base, th0, ks0)
+    compiled, compile_run_s = _compiled(_batch, spec, mesh, lanes,
+                                        (*base, th0, ks0, initials0), RUN_COMPILE_OPTIONS)
+    compile_s += compile_run_s
     t_run = time.perf_counter()
     outs, pending = [], None
     bar = ProgressBar(n_chunks) if progress else None
     for c in range(n_chunks):
         ks, th = (ks0, th0) if c == 0 else device_args(c * chunk)
-        out = compiled(*base, th, ks)  # dispatched asynchronously: overlaps the fetch below
+        initials = initials0 if c == 0 else steady(*base, th, ks)
+        out = compiled(*base, th, ks, initials)  # asynchronous: overlaps the fetch below
         if pending is not None:
             outs.append(fetch(pending))
             if bar is not None:
