@@ -32,7 +32,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def _measure(kind: str, segments: int, t_end: float, repeat: int, options: str) -> dict:
+def _measure(kind: str, segments: int, t_end: float, repeat: int, options: str,
+             modes: str = "both") -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -47,7 +48,8 @@ def _measure(kind: str, segments: int, t_end: float, repeat: int, options: str) 
     x0 = paths.select(params0, GAIN_PATHS)
 
     def loss(x):
-        traj = sc.trajectory(params=paths.assign(params0, x), initial=initial)
+        traj = sc.trajectory(params=paths.assign(params0, x), initial=initial,
+                             forward_mode=modes == "both")
         return tracking_objective(traj, Targets(), sc.t_from)
 
     from towjax import RUN_COMPILE_OPTIONS
@@ -80,19 +82,23 @@ def main() -> None:
     ap.add_argument("--compile-options", choices=("run", "default"), default="default",
                     help="default: a plain jax.jit (default); run: with "
                          "towjax.RUN_COMPILE_OPTIONS, as towjax's forward runs")
+    ap.add_argument("--modes", choices=("both", "reverse"), default="both",
+                    help="both: the run differentiable in forward and reverse mode (default); "
+                         "reverse: for reverse mode only (towjax.solve(forward_mode=False), "
+                         "as towjax tune runs it)")
     ap.add_argument("--json", metavar="PATH", default=str(HERE / "results" / "gradients.json"),
                     help="where to write the results (default benchmarks/results/gradients.json)")
     ap.add_argument("--child", choices=("forward", "gradient"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         print(json.dumps(_measure(args.child, args.segments, args.t_end, args.repeat,
-                                  args.compile_options)))
+                                  args.compile_options, args.modes)))
         return
     rows = {}
     for kind in ("forward", "gradient"):
         cmd = [sys.executable, __file__, "--child", kind, "--segments", str(args.segments),
                "--t-end", str(args.t_end), "--repeat", str(args.repeat),
-               "--compile-options", args.compile_options]
+               "--compile-options", args.compile_options, "--modes", args.modes]
         done = subprocess.run(cmd, capture_output=True, text=True, check=True)
         rows[kind] = json.loads(done.stdout.strip().splitlines()[-1])
     fwd, grad = rows["forward"], rows["gradient"]
@@ -100,7 +106,7 @@ def main() -> None:
     fd_s = 2 * n * fwd["seconds"]
     result = {
         "segments": args.segments, "t_end_s": args.t_end, "steps": fwd["n_steps"],
-        "compile_options": args.compile_options,
+        "compile_options": args.compile_options, "modes": args.modes,
         "forward_s": fwd["seconds"], "gradient_s": grad["seconds"],
         "ratio_gradient_forward": grad["seconds"] / fwd["seconds"],
         "forward_compile_and_first_call_s": fwd["first_call_s"],

@@ -19,7 +19,7 @@ import pytest
 
 from towjax import metrics, presets
 from towjax.closed_loop import ControlLoop, SineDepthCommand
-from towjax.problem import closed_loop_run
+from towjax.problem import Problem, closed_loop_run, solve
 from towjax.solver import NewtonOptions
 from tuning import paths
 
@@ -113,9 +113,10 @@ def test_gradient_matches_finite_differences(gradient_check, group):
     assert err < 1e-5, f"{group}: relative error {err:.2e}\n AD {ad}\n FD {fd}"
 
 
-def _sphere_objective(checkpoint: bool, options=OPTIONS):
+def _sphere_objective(checkpoint: bool, options=OPTIONS, forward_mode: bool = True):
     """A point body on 10 segments through a speed change (open loop: cheap to compile)
-    as a function of four cable and body parameters."""
+    as a function of four cable and body parameters (``forward_mode``: of
+    :func:`towjax.solve`)."""
     from conftest import sphere_system
 
     from towjax.ship import ShipMotion
@@ -125,8 +126,9 @@ def _sphere_objective(checkpoint: bool, options=OPTIONS):
     x0 = paths.select(system, names)
 
     def J(x):
-        traj = closed_loop_run(paths.assign(system, x), None, jnp.zeros(0), dt=0.1, t_end=4.0,
-                               output_interval=0.5, options=options, checkpoint=checkpoint)
+        problem = Problem(paths.assign(system, x), 0.1, 4.0, 0.5, jnp.zeros(0), options=options,
+                          steady_passes=1)
+        traj = solve(problem, throw=False, checkpoint=checkpoint, forward_mode=forward_mode)
         return (jnp.sum(traj.top_tension) / 1e4 + jnp.sum(traj.body_position[:, 0] ** 2) / 1e5,
                 traj.status)
 
@@ -136,15 +138,21 @@ def _sphere_objective(checkpoint: bool, options=OPTIONS):
 @pytest.mark.slow  # three more compilations (~60 s); the FD checks stay in the default run
 def test_adjoint_sweep_and_forward_mode_agree():
     """Reverse mode (the adjoint sweep, docs/model.md) with every step kept and with each
-    output interval recomputed gives the same gradient, and <grad, v> equals the
+    output interval recomputed gives the same gradient, and so does the run for reverse
+    mode only (``forward_mode=False``, whose forward mode raises); <grad, v> equals the
     forward-mode derivative along v (the tangent run)."""
     J_kept, x0 = _sphere_objective(checkpoint=False)
     J_recomputed, _ = _sphere_objective(checkpoint=True)
+    J_reverse, _ = _sphere_objective(checkpoint=False, forward_mode=False)
     kept = jax.jit(jax.grad(lambda x: J_kept(x)[0]))(x0)
     recomputed = jax.jit(jax.grad(lambda x: J_recomputed(x)[0]))(x0)
+    reverse = jax.jit(jax.grad(lambda x: J_reverse(x)[0]))(x0)
     for k in x0:
         assert abs(float(kept[k])) > 0.0, k
         assert abs(float(kept[k]) - float(recomputed[k])) <= 1e-12 * abs(float(kept[k])), k
+        assert abs(float(kept[k]) - float(reverse[k])) <= 1e-12 * abs(float(kept[k])), k
+    with pytest.raises(TypeError, match="forward-mode"):
+        jax.jvp(lambda x: J_reverse(x)[0], (x0,), (x0,))
     rng = np.random.default_rng(0)
     v = {k: jnp.asarray(rng.standard_normal() * float(x)) for k, x in x0.items()}
     _, jvp = jax.jit(lambda x, v: jax.jvp(lambda x: J_kept(x)[0], (x,), (v,)))(x0, v)
@@ -158,10 +166,11 @@ def test_gradient_of_a_failed_run_is_finite():
     predictor cannot meet) is frozen at its initial state: the sweep passes the frozen
     steps through (no NaN from the failed solve) and the gradient is that of the steady
     state the run starts from, as finite differences give it (the sweep that keeps every
-    step, ``checkpoint=False``, as the tuning objectives run it)."""
+    step, ``checkpoint=False``, for reverse mode only, as the tuning objectives run it)."""
     from towjax.status import NOT_CONVERGED
 
-    J, x0 = _sphere_objective(False, NewtonOptions(tol=1e-30, max_iterations=1))
+    J, x0 = _sphere_objective(False, NewtonOptions(tol=1e-30, max_iterations=1),
+                              forward_mode=False)
     value_and_grad = jax.jit(jax.value_and_grad(J, has_aux=True))  # one compilation
     (_, status), grad = value_and_grad(x0)
     assert int(status) == NOT_CONVERGED

@@ -89,7 +89,7 @@ class Problem:
 
 
 def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
-          progress: bool = False) -> Trajectory:
+          progress: bool = False, forward_mode: bool = True) -> Trajectory:
     """Run ``problem``: the steady state if it has no initial state, then the run to
     ``t_end`` (see the module's description for the concrete and the traced case).
 
@@ -106,6 +106,10 @@ def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
             the steps; costs one more forward pass); False: every step's state and
             solution are kept (~17 kB a step at N = 100), no forward pass again.
         progress: concrete runs: a progress bar on stderr.
+        forward_mode: traced runs: differentiable in forward mode too (``jax.jvp``,
+            ``jax.jacfwd``); False: in reverse mode only (``jax.grad``, ``jax.vjp``,
+            ``jax.jacrev``), whose programs trace a few seconds faster (the tangent run
+            is not traced); ``jax.jvp`` of such a run raises.
 
     Ctrl-C during a concrete run stops it at the end of the current segment and raises
     :class:`~towjax.errors.RunInterrupted`, whose ``results`` hold the outputs computed
@@ -115,11 +119,12 @@ def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
         raise TypeError(f"solve takes a towjax.Problem, not {type(problem).__name__}")
     n_out, every = problem.grid
     if must_trace(problem):
-        return _solve_traced(problem, n_out, every, checkpoint)
+        return _solve_traced(problem, n_out, every, checkpoint, forward_mode)
     return _solve_concrete(problem, n_out, every, throw, progress)
 
 
-def _solve_traced(problem: Problem, n_out: int, every: int, checkpoint: bool) -> Trajectory:
+def _solve_traced(problem: Problem, n_out: int, every: int, checkpoint: bool,
+                  forward_mode: bool = True) -> Trajectory:
     system, sched = problem.system, problem.schedule
     initial = problem.initial
     if initial is None:
@@ -129,7 +134,8 @@ def _solve_traced(problem: Problem, n_out: int, every: int, checkpoint: bool) ->
     state0 = initial.state
     states, stats, status, failure = rollout(
         system, state0, initial.scales, jnp.asarray(problem.dt), sched, problem.options,
-        problem.loop, problem.scheme, n_out, every, checkpoint=checkpoint)
+        problem.loop, problem.scheme, n_out, every, checkpoint=checkpoint,
+        forward_mode=forward_mode)
     return assemble(problem, state0, states, stats, status, failure, steady_ok, jnp)
 
 

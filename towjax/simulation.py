@@ -219,14 +219,15 @@ def _interval(theta: tuple, scheme: Scheme, every: int, save: bool = False):
 
 def _advance(system: TowSystem, t0: Array, scales: Scales, dt: Array, inputs: Schedule,
              options: NewtonOptions, loop, scheme: Scheme, carry: tuple, k0, n_out: int,
-             every: int, checkpoint: bool = False, n_valid=None):
+             every: int, checkpoint: bool = False, n_valid=None, forward_mode: bool = True):
     """``n_out`` output intervals of ``every`` steps from the carry at output ``k0``
     (only the first ``n_valid`` of them when given, a traced count: the outputs of the
     others are zeros, to be dropped). Returns the carry and (states, per-step
     statistics)."""
     theta = (system, t0, scales, dt, inputs, options, loop)
     if n_valid is None:
-        return _run_ad((scheme, n_out, every, not checkpoint), theta, carry, k0)
+        run = _run_ad if forward_mode else _run_reverse
+        return run((scheme, n_out, every, not checkpoint), theta, carry, k0)
     # A segment of simulate: n_valid (traced) intervals written into buffers of n_out,
     # so one program serves runs of any length (a loop with a traced count: forward
     # only, which is all simulate needs).
@@ -369,6 +370,71 @@ def _run_ad_jvp(spec, primals, tangents):
 _run_ad.defjvp(_run_ad_jvp, symbolic_zeros=True)
 
 
+@jax.tree_util.register_static
+@dataclasses.dataclass(frozen=True)
+class _Perturbed:
+    """Positions of the perturbed floating-point leaves of theta and of the carry's
+    differentiable part (carried from the forward rule to the backward one)."""
+
+    theta: tuple[int, ...]
+    carry: tuple[int, ...]
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _run_reverse(spec: tuple, theta: tuple, carry: tuple, k0):
+    """:func:`_run_ad` for reverse mode only: the same forward pass and adjoint sweep,
+    without the tangent run that :func:`_run_ad`'s rule traces for forward mode (~3 s
+    of a whole-run gradient's trace; docs/performance.md). ``jax.jvp`` of it raises
+    JAX's error for forward mode of a ``custom_vjp`` function."""
+    return _run_plain(spec, theta, carry, k0)
+
+
+def _run_reverse_fwd(spec, theta, carry, k0):
+    def perturbed(tree) -> tuple[int, ...]:
+        flags = [p.perturbed for p in jax.tree_util.tree_leaves(
+            tree, is_leaf=lambda x: isinstance(x, jax.custom_derivatives.CustomVJPPrimal))]
+        return tuple(i for i in _float_index(value(tree)) if flags[i])
+
+    def value(tree):
+        return jax.tree_util.tree_map(
+            lambda p: p.value, tree,
+            is_leaf=lambda x: isinstance(x, jax.custom_derivatives.CustomVJPPrimal))
+
+    which = _Perturbed(perturbed(theta), perturbed(_differentiable(carry)))
+    theta, carry, k0 = value(theta), value(carry), value(k0)
+    out, saved = _forward_saving(spec, theta, carry, k0)
+    return out, (theta, carry, k0, out, saved, which)
+
+
+def _run_reverse_bwd(spec, res, ct_out):
+    theta, carry, k0, out, saved, which = res
+
+    def dense(c, o):  # a symbolic zero (or an integer leaf's) as zeros
+        keep = (not isinstance(c, jax.custom_derivatives.SymbolicZero) and c is not None
+                and jnp.issubdtype(jnp.result_type(o), jnp.inexact))
+        return c if keep else zero_tangent(o)
+
+    ct = jax.tree_util.tree_map(
+        dense, _outputs(ct_out), _outputs(out),
+        is_leaf=lambda x: isinstance(x, jax.custom_derivatives.SymbolicZero) or x is None)
+    ct_theta, ct_carry = _adjoint(spec, theta, carry, k0, out, saved, ct, list(which.theta),
+                                  list(which.carry))
+
+    def placed(tree, index, values):  # None (zero) for every other leaf
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        full = [None] * len(leaves)
+        for i, v in zip(index, values, strict=True):
+            full[i] = v
+        return treedef.unflatten(full)
+
+    ct_state, ct_ctrl = placed(_differentiable(carry), which.carry, ct_carry)
+    return (placed(theta, which.theta, ct_theta),
+            (ct_state, None, None, None, None, ct_ctrl), None)
+
+
+_run_reverse.defvjp(_run_reverse_fwd, _run_reverse_bwd, symbolic_zeros=True)
+
+
 def _forward_saving(spec: tuple, theta: tuple, carry: tuple, k0):
     """The run, and what its backward sweep needs: every step's state, controller,
     solution and freeze flag (``(n_out, every, ...)``), or, checkpointed, the carry at
@@ -502,7 +568,7 @@ def _adjoint(spec: tuple, theta: tuple, carry0: tuple, k0, out: tuple, saved, ct
 
 def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: Schedule,
             options: NewtonOptions, loop, scheme: Scheme, n_out: int, every: int,
-            checkpoint: bool = False):
+            checkpoint: bool = False, forward_mode: bool = True):
     """The whole run as a traceable function (no Python checks): ``n_out`` outputs, one
     every ``every`` steps of ``dt`` (s) from ``state0``.
 
@@ -513,7 +579,9 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
     reverse mode runs the adjoint sweep. With ``checkpoint=True`` the sweep keeps the
     carry at output times only and recomputes each interval's steps (memory grows
     with ``n_out``, one more forward pass); with ``checkpoint=False`` it keeps every
-    step's state and solution (~17 kB a step at N = 100).
+    step's state and solution (~17 kB a step at N = 100). ``forward_mode=False``: for
+    reverse mode only (``jax.grad``, ``jax.vjp``; a program that traces in ~3 s less),
+    ``jax.jvp`` then raises.
 
     Returns ``(states, stats, status, failure)``: the :class:`State` at each output
     time (leading axis ``n_out``); per-step (iterations, residual, factorizations,
@@ -523,7 +591,8 @@ def rollout(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs:
     system = prepared(system)
     carry0 = _start(system, state0, scales, dt, inputs, loop, scheme)
     carry, (states, stats) = _advance(system, state0.time, scales, dt, inputs, options, loop,
-                                      scheme, carry0, 0, n_out, every, checkpoint)
+                                      scheme, carry0, 0, n_out, every, checkpoint,
+                                      forward_mode=forward_mode)
     return states, stats, carry[3], carry[4]
 
 

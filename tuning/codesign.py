@@ -158,7 +158,8 @@ def codesign(scenario: Scenario, *, requirement: Requirement | None = None,
     def run(u):
         params, system = split(u)
         deflections = trim(system, depth0, 0.0, guess)[0] if retrim else guess
-        return sc.trajectory(system, params, inputs=deflections), system, deflections
+        return (sc.trajectory(system, params, inputs=deflections, forward_mode=False), system,
+                deflections)
 
     def loss(u):
         traj, system, _ = run(u)

@@ -249,7 +249,7 @@ def tune_controller(scenario: Scenario, *, targets: Targets | None = None,
 
     def loss(u, tau):  # the steady state does not depend on the gains: solved once
         params = with_smoothing(paths.assign(params0, space.from_u(u)), tau)
-        traj = smooth.trajectory(params=params, initial=initial)
+        traj = smooth.trajectory(params=params, initial=initial, forward_mode=False)
         return tracking_objective(traj, targets, smooth.t_from)
 
     t0 = time.perf_counter()

@@ -129,7 +129,8 @@ def _member(u, theta, key, system, loop, inputs, distribution, options, scheme, 
     loop = dataclasses.replace(loop, params=paths.assign(loop.params, space.from_u(u)))
     spec = dataclasses.replace(spec, extra=TrackingCost(targets, spec.t_from))
     meas, _ = mc.run_scenario(system, loop, inputs, distribution, theta, key, spec,
-                              options=options, scheme=scheme, checkpoint=False)
+                              options=options, scheme=scheme, checkpoint=False,
+                              forward_mode=False)
     return meas
 
 

@@ -89,13 +89,15 @@ class Scenario:
 
     def trajectory(self, system: TowSystem | None = None, params: Any = None,
                    initial: SteadyState | None = None, checkpoint: bool = False,
-                   inputs: Any = None) -> Trajectory:
+                   inputs: Any = None, forward_mode: bool = True) -> Trajectory:
         """The closed-loop run of :meth:`problem` (traceable; nothing raised: check
         ``status``; the steady state is solved inside, one pass, unless ``initial``).
         Its gradient's sweep keeps every step (``checkpoint=False``: ~17 kB a step at
-        N = 100, 260 MB for 15,000 steps; one forward pass fewer than checkpointed)."""
+        N = 100, 260 MB for 15,000 steps; one forward pass fewer than checkpointed).
+        ``forward_mode=False`` for objectives differentiated in reverse mode only
+        (:func:`towjax.solve`)."""
         return solve(self.problem(system, params, inputs, initial), throw=False,
-                     checkpoint=checkpoint)
+                     checkpoint=checkpoint, forward_mode=forward_mode)
 
     def evaluate(self, system: TowSystem | None = None, params: Any = None,
                  progress: bool = False) -> tuple[Trajectory, np.ndarray, dict]:

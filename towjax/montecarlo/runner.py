@@ -89,12 +89,13 @@ def _measures(traj, spec: RunSpec) -> tuple[dict, dict]:
 
 
 def _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec: RunSpec,
-             checkpoint: bool = False, initial: SteadyState | None = None):
+             checkpoint: bool = False, initial: SteadyState | None = None,
+             forward_mode: bool = True):
     sys_i, loop_i = scenario(system, loop, distribution, theta, key, spec.t_end)
     traj = solve(Problem(sys_i, spec.dt, spec.t_end, spec.output_interval, inputs, loop_i,
                          initial, scheme=scheme, options=options,
                          steady_passes=spec.steady_passes),
-                 throw=False, checkpoint=checkpoint)
+                 throw=False, checkpoint=checkpoint, forward_mode=forward_mode)
     return _measures(traj, spec)
 
 
@@ -110,17 +111,18 @@ def _steady_one(system, loop, inputs, distribution, options, scheme, theta, key,
 def run_scenario(system, loop, inputs, distribution: ScenarioDistribution,
                  theta: Mapping[str, Array], key: Array, spec: RunSpec,
                  options: NewtonOptions | None = None, scheme: Scheme | None = None,
-                 checkpoint: bool = False):
+                 checkpoint: bool = False, forward_mode: bool = True):
     """One scenario on its own, unbatched (traceable; what :func:`montecarlo` runs for
     each member of a batch, there with the steady state compiled as a program of its
     own, and what robust tuning differentiates): ``(measures,
     series)`` dicts of the run with parameters ``theta`` and current key ``key`` (both
     from :func:`draw`). ``checkpoint``: the run's output intervals are checkpointed for
-    reverse mode (:func:`towjax.simulation.rollout`)."""
+    reverse mode (:func:`towjax.simulation.rollout`); ``forward_mode=False``: the run
+    for reverse mode only (:func:`towjax.solve`)."""
     options = NewtonOptions() if options is None else options
     scheme = BoxScheme() if scheme is None else scheme
     return _run_one(system, loop, inputs, distribution, options, scheme, theta, key, spec,
-                    checkpoint)
+                    checkpoint, forward_mode=forward_mode)
 
 
 def _scenarios(one, lanes: int, batched: tuple):
