@@ -9,6 +9,8 @@ the ship (positive where the cable rises toward the ship).
 
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from towjax.frames import tangent
@@ -40,8 +42,23 @@ def horizontal_distance(positions: Any, ship_position: Any) -> np.ndarray:
 
 def angle_below_horizontal(vt: Any, vp: Any) -> np.ndarray:
     """Cable angle below the horizontal, deg, from the frame angles (rad)."""
-    t = np.asarray(tangent(np.asarray(vt, dtype=float), np.asarray(vp, dtype=float)))
-    return np.degrees(np.arcsin(np.clip(-t[..., 2], -1.0, 1.0)))
+    return _angle_of(tangent(np.asarray(vt, dtype=float), np.asarray(vp, dtype=float)))
+
+
+def _angle_of(t: Any) -> np.ndarray:
+    """Angle below the horizontal, deg, of unit tangents (..., 3) (Z down)."""
+    return np.degrees(np.arcsin(np.clip(-np.asarray(t)[..., 2], -1.0, 1.0)))
+
+
+@jax.jit
+def _steady_geometry(system: TowSystem, state) -> tuple:
+    """What :func:`steady_summary` needs of a steady state, as one compiled program
+    instead of a few dozen small ones of eager operations: the body position (m), the
+    ship's velocity (m/s) at the state's time, the cable's unit tangents at the ship
+    and at the body."""
+    body = system.terminal.body_position(state.z, state.positions[0])
+    ends = state.y[jnp.array([-1, 0])]
+    return body, system.ship.velocity(state.time), tangent(ends[:, 4], ends[:, 5])
 
 
 def steady_shape(steady: SteadyState, system: TowSystem) -> dict[str, np.ndarray]:
@@ -107,9 +124,10 @@ def steady_summary(steady: SteadyState, system: TowSystem, inputs: Any = None
     st = steady.state
     y = np.asarray(st.y)
     ship = np.asarray(st.ship_position)
-    body = np.asarray(system.terminal.body_position(st.z, st.positions[0]))
-    angles = angle_below_horizontal(y[[-1, 0], 4], y[[-1, 0], 5])
-    velocity = np.asarray(system.ship.velocity(st.time), dtype=float)[:2]
+    body, ship_velocity, tangents = (np.asarray(a, dtype=float)
+                                     for a in _steady_geometry(system, st))
+    angles = _angle_of(tangents)
+    velocity = ship_velocity[:2]
     speed = float(np.hypot(*velocity))
     ahead = velocity / speed if speed > 0.0 else np.array([1.0, 0.0])  # at rest: along X
     offset = body[:2] - ship[:2]
@@ -126,7 +144,7 @@ def steady_summary(steady: SteadyState, system: TowSystem, inputs: Any = None
         "bottom_angle_deg": float(angles[1]),
         "n_segments": int(system.cable.n_segments),
         "cable_length_m": float(system.cable.length),
-        "ship_speed_m_s": float(np.linalg.norm(np.asarray(system.ship.velocity(st.time)))),
+        "ship_speed_m_s": float(np.linalg.norm(ship_velocity)),
         "body_position_m": [float(v) for v in body],
         "newton_iterations": int(steady.newton_iterations),
         "newton_residual": float(steady.newton_residual),

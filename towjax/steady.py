@@ -28,7 +28,7 @@ from towjax.cable import cable_residual
 from towjax.checks import must_trace
 from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError, TowjaxError
 from towjax.frames import cable_frame
-from towjax.schedules import as_schedule
+from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, implicit_solve
 from towjax.system import (
@@ -171,16 +171,18 @@ def _guess(system: TowSystem, rel: Array, z: Array) -> tuple[State, Scales]:
 
 
 @kept(compiler_options=ONCE_COMPILE_OPTIONS)
-def _first_guess(system: TowSystem, body_position: Array, inputs: Array):
+def _first_guess(system: TowSystem, body_position: Array, schedule: Schedule):
     """One shooting pass and the guess it gives, as one compiled program; also how far
-    the body moved (m) and the smallest tension on the way (N)."""
+    the body moved (m), the smallest tension on the way (N) and the inputs (the
+    ``schedule`` at t = 0)."""
+    inputs = schedule.at(jnp.zeros(()))
     T0, z, rel, new_body = _shooting_pass(system, body_position, inputs)
     state, scales = _guess(system, rel, z)
     moved = jnp.max(jnp.abs(new_body - body_position))
     tension = rel[:, 0]
     j = jnp.argmin(jnp.where(jnp.isfinite(tension), tension, -jnp.inf))
     t_min = jnp.where(jnp.all(jnp.isfinite(rel[:, :3])), tension[j], jnp.nan)
-    return state, scales, new_body, moved, T0, j, t_min
+    return state, scales, new_body, moved, T0, j, t_min, inputs
 
 
 @kept(compiler_options=ONCE_COMPILE_OPTIONS)
@@ -236,10 +238,11 @@ def steady_state(system: TowSystem, *, scheme: Scheme | None = None,
     scheme = BoxScheme() if scheme is None else scheme
     options = (NewtonOptions(tol=1e-11, max_iterations=30, reuse_jacobian=False)
                if options is None else options)
-    inputs = as_schedule(inputs).at(jnp.zeros(()))
+    schedule = as_schedule(inputs)
     if traced:
-        return _steady_traced(system, inputs, scheme, options, 1 if passes is None else passes)
-    return _steady_concrete(system, inputs, scheme, options, passes, raise_on_failure)
+        return _steady_traced(system, schedule.at(jnp.zeros(())), scheme, options,
+                              1 if passes is None else passes)
+    return _steady_concrete(system, schedule, scheme, options, passes, raise_on_failure)
 
 
 def _steady_traced(system: TowSystem, inputs: Array, scheme: Scheme, options: NewtonOptions,
@@ -261,14 +264,18 @@ def _steady_traced(system: TowSystem, inputs: Array, scheme: Scheme, options: Ne
                        newton_residual=res.residual, ok=ok)
 
 
-def _steady_concrete(system: TowSystem, inputs: Array, scheme: Scheme, options: NewtonOptions,
-                     passes: int | None, raise_on_failure: bool) -> SteadyState:
-    """The steady state from Python: compiled pieces, checks between them, errors."""
+def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
+                     options: NewtonOptions, passes: int | None,
+                     raise_on_failure: bool) -> SteadyState:
+    """The steady state from Python: compiled pieces, checks between them, errors (the
+    inputs' ``schedule`` evaluated at t = 0 in the first compiled piece, and the checks
+    on NumPy copies: not as a few dozen small programs of eager operations)."""
     failure: TowjaxError | None = None
     n_passes = 8 if passes is None else passes
     body_pos = jnp.asarray(system.ship.start_position, dtype=float)
     for _ in range(n_passes):  # fixed point on the body position (currents vary in space)
-        state, scales, body_pos, moved, T0, j, t_min = _first_guess(system, body_pos, inputs)
+        state, scales, body_pos, moved, T0, j, t_min, inputs = _first_guess(system, body_pos,
+                                                                            schedule)
         if not float(T0) > 0.0:
             failure = SlackCableError(0.0, 0, float(T0))
             break
@@ -290,7 +297,7 @@ def _steady_concrete(system: TowSystem, inputs: Array, scheme: Scheme, options: 
         if passes is None and change < 1e-13:  # the currents the polish saw are its result's
             break
     if failure is None:
-        tension = np.asarray(state.y[:, 0])
+        tension = np.asarray(state.y)[:, 0]
         if tension.min() <= 0.0:
             j = int(np.argmin(tension))
             failure = SlackCableError(0.0, j, float(tension[j]))
@@ -302,10 +309,17 @@ def _steady_concrete(system: TowSystem, inputs: Array, scheme: Scheme, options: 
                        newton_residual=residual, ok=jnp.asarray(failure is None))
 
 
+@jax.jit
+def _body_position(terminal, z: Array, positions: Array) -> Array:
+    """The terminal's body position (m) from its unknowns and the node positions, in
+    one compiled program (not as eager operations, a program each)."""
+    return terminal.body_position(z, positions[0])
+
+
 def _out_of_water(system: TowSystem, state: State) -> OutOfWaterError | None:
     """An OutOfWaterError unless the body and the cable below the tow point are under
     water (Z >= 0, Z down) and above the seabed of a current that has one."""
-    body = np.asarray(system.terminal.body_position(state.z, state.positions[0]))
+    body = np.asarray(_body_position(system.terminal, state.z, state.positions))
     depths = np.asarray(state.positions)[:-1, 2]  # without the tow point (on the ship)
     surface = min(0.0, float(np.asarray(state.ship_position)[2]))
     tol = 1e-6 * float(system.cable.length)
