@@ -100,6 +100,8 @@ def test_problem_refuses_a_bad_time_grid_and_solve_a_non_problem():
         tj.solve(tj.Problem(sphere_system(8), dt=0.2, t_end=6.0, output_interval=0.3))
     with pytest.raises(TypeError, match="towjax.Problem"):
         tj.solve(sphere_system(8))
+    with pytest.raises(tj.ConfigError, match="forward_mode"):
+        tj.solve(_problem(), forward_mode="reverse")
 
 
 def test_a_trajectory_saves_and_loads_every_field(concrete, tmp_path):

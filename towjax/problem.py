@@ -117,6 +117,8 @@ def solve(problem: Problem, *, throw: bool = True, checkpoint: bool = True,
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"solve takes a towjax.Problem, not {type(problem).__name__}")
+    if not isinstance(forward_mode, bool | np.bool_):  # it picks a program: no truthiness
+        raise ConfigError("forward_mode", forward_mode, "must be True or False")
     n_out, every = problem.grid
     if must_trace(problem):
         return _solve_traced(problem, n_out, every, checkpoint, forward_mode)
