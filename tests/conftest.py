@@ -54,3 +54,27 @@ def steady_summary(ss: tj.SteadyState, system: tj.TowSystem) -> dict:
 def sphere50():
     system = sphere_system(50)
     return system, tj.steady_state(system)
+
+
+@pytest.fixture
+def compile_calls(monkeypatch):
+    """The compiled-program requests of the test, as ``(name, how, in the main
+    thread)`` (towjax._executables.compiled_call), with a core for a background
+    compilation and this process's programs out of memory (as in a new process; the
+    disk cache aside)."""
+    import threading
+
+    from towjax import _executables
+
+    calls = []
+    real = _executables.compiled_call
+
+    def spy(name, *args, **kw):
+        out = real(name, *args, **kw)
+        calls.append((name, out[2], threading.current_thread() is threading.main_thread()))
+        return out
+
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "1")
+    monkeypatch.setattr(_executables, "compiled_call", spy)
+    monkeypatch.setattr(_executables, "_MEMORY", {})
+    return calls

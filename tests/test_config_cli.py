@@ -11,6 +11,7 @@ import dataclasses
 import io
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -394,6 +395,26 @@ def test_cli_bad_config_exits_cleanly(tmp_path):
     assert proc.returncode == 2
     assert "error" in proc.stderr and "missing.toml" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_cli_failed_steady_state_exits_without_its_background_compile(small_config,
+                                                                       tmp_path):
+    """A buoyant sphere on a stopped ship: the steady state fails (slack cable) while
+    the run's program compiles in the background; the command reports it and exits
+    with status 1, not aborted by the compiling thread (towjax.cli.console does not
+    wait for it)."""
+    text = re.sub(r"(?m)^mass = 530\.0\b", "mass = 200.0", small_config.read_text())
+    text = re.sub(r"(?m)^speed_schedule = .*$", "speed_schedule = [[0.0, 0.0]]", text)
+    bad = tmp_path / "slack.toml"
+    bad.write_text(text)
+    env = {**os.environ, "TOWJAX_BACKGROUND_COMPILES": "1", "TOWJAX_CACHE_DIR": "off"}
+    proc = subprocess.run([*_towjax_command(), "run", str(bad), "--out", str(tmp_path / "o"),
+                           "--no-progress"], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT, env=env)
+    assert proc.returncode == 1, proc.stderr
+    assert "slack" in proc.stderr and "Traceback" not in proc.stderr
+    assert "terminate" not in proc.stderr and "Abort" not in proc.stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_in_process_error_and_version(tmp_path, capsys):

@@ -176,3 +176,50 @@ def test_a_towjax_function_as_a_static_argument_is_named():
     assert _executables._by_name(_module_from) is _module_from  # not towjax's
     local = (lambda: (lambda x: x))()
     assert _executables._by_name(local) is local
+
+
+@kept(static_argnames=("power",))
+def _damped(x, gain, power: int):
+    return gain * jnp.exp(-x) * x**power
+
+
+def test_prefetch_compiles_in_the_background_for_the_later_call(monkeypatch):
+    """A program prefetched from the arguments' shapes is the one the concrete call
+    uses: compiled once, the same numbers, and not prefetched twice."""
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "1")
+    x = jnp.linspace(0.0, 2.0, 11)
+    shape = jax.ShapeDtypeStruct(x.shape, x.dtype)
+    before = dict(_executables.STATS)
+    assert _damped.prefetch(shape, 1.5, power=3)
+    assert not _damped.prefetch(shape, 1.5, power=3)  # under way (or done): not again
+    np.testing.assert_allclose(_damped(x, 1.5, 3), 1.5 * np.exp(-x) * np.asarray(x) ** 3,
+                               rtol=1e-15)
+    served = {k: _executables.STATS[k] - before[k] for k in before}
+    assert served["compiled"] + served["disk"] == 1 and served["memory"] == 1
+    assert _executables.pending() == 0
+    assert not _damped.prefetch(shape, 1.5, power=3)  # in memory now
+    # a Python float is weakly typed, an array is not: another program, prefetched
+    assert _damped.prefetch(shape, jax.ShapeDtypeStruct((), jnp.float64), power=3)
+    np.testing.assert_allclose(_damped(x, jnp.asarray(2.0), 3),
+                               2.0 * np.exp(-x) * np.asarray(x) ** 3, rtol=1e-15)
+
+
+def test_prefetch_respects_the_slots_and_a_failure_raises_in_the_caller(monkeypatch):
+    x = jnp.linspace(0.0, 1.0, 4)
+    shape = jax.ShapeDtypeStruct(x.shape, x.dtype)
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "0")
+    assert _executables.background_slots() == 0
+    assert not _damped.prefetch(shape, 1.0, power=5)
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "2")
+    assert _executables.background_slots() == 2
+
+    def broken():
+        raise ValueError("no such program")
+
+    assert _executables.prefetch("tests.broken", (shape,), {}, broken)
+    with pytest.raises(ValueError, match="no such program"):  # raised here, not lost
+        _executables.compiled_call("tests.broken", (x,), {}, broken)
+    assert _executables.pending() == 0
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "two")
+    with pytest.warns(UserWarning, match="TOWJAX_BACKGROUND_COMPILES"):
+        assert _executables.background_slots() >= 0

@@ -197,6 +197,24 @@ def test_batch_equals_python_loop(cfg, setup, batch):
         _close(batch.series["depth"][i], series["depth"], f"scenario {i}: depth")
 
 
+def test_the_runs_program_compiles_in_the_background(cfg, setup, batch, compile_calls):
+    """With a core free, the chunk's runs program is built in a background thread from
+    the steady states' shapes (split over the mesh as theirs are) while the steady
+    states' program compiles, and it is the program the chunk runs (the same numbers)."""
+    calls = compile_calls
+    _, samples, kw = setup
+    res = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=N_SCEN, key=0, samples=samples,
+                        **kw)
+    runs = [(how, main) for name, how, main in calls if name.endswith("runner._batch")]
+    assert runs[0][0] in ("compiled", "disk") and not runs[0][1]
+    assert [main for _, main in runs[1:]] == [True] and runs[1][0] in ("prefetched", "memory")
+    built = [name for name, how, _ in calls if how in ("compiled", "disk")]
+    assert len(built) == len(set(built))
+    for name, v in batch.metrics.items():
+        np.testing.assert_array_equal(res.metrics[name], v, name)
+    np.testing.assert_array_equal(res.series["depth"], batch.series["depth"])
+
+
 @pytest.mark.slow  # one more compilation of the batch, under vmap
 def test_lanes_under_vmap_equal_the_unbatched_batch(cfg, setup, batch):
     """The accelerators' default (``vmap`` over lanes, the batched Newton) gives the CPU

@@ -132,6 +132,47 @@ def test_a_results_file_of_towjax_0x_still_loads(concrete, tmp_path):
     np.testing.assert_allclose(back.step_t, concrete.step_t)
 
 
+def test_the_runs_program_compiles_in_the_background_while_the_steady_state_is_solved(
+        compile_calls, monkeypatch):
+    """With a core free, the run's program is compiled (or loaded) in a background
+    thread from the steady state's shapes, and the run uses that program: the same
+    trajectory as compiled in turn, and no program compiled twice."""
+    from towjax import _executables
+
+    problem = dataclasses.replace(_problem(), system=sphere_system(9, ship=SHIP))
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "0")
+    reference = tj.solve(problem)
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "1")
+    monkeypatch.setattr(_executables, "_MEMORY", {})
+    compile_calls.clear()
+    calls = compile_calls
+    traj = tj.solve(problem)
+    run = [(how, main) for name, how, main in calls if name.endswith("_run_segment")]
+    assert run[0][0] in ("compiled", "disk") and not run[0][1]  # in the background
+    assert run[1:] == [(run[1][0], True)] and run[1][0] in ("prefetched", "memory")
+    built = [name for name, how, _ in calls if how in ("compiled", "disk")]
+    assert len(built) == len(set(built))  # the polish too: nothing built twice
+    for name in OUTPUT_FIELDS + STEP_FIELDS:
+        np.testing.assert_array_equal(getattr(traj, name), getattr(reference, name), name)
+    assert traj.compile_s >= 0.0 and _executables.pending() == 0
+
+
+def test_compile_ahead_of_a_problem_from_a_given_steady_state(compile_calls):
+    system = sphere_system(10, ship=SHIP)
+    initial = tj.steady_state(system)
+    problem = dataclasses.replace(_problem(), system=system, initial=initial)
+    assert tj.compile_ahead(problem)
+    assert not tj.compile_ahead(problem)  # under way, or done: not again
+    traj = tj.solve(problem)
+    run = [(how, main) for name, how, main in compile_calls if name.endswith("_run_segment")]
+    assert [main for _, main in run] == [False, True] and run[1][0] in ("prefetched", "memory")
+    assert traj.status == 0 and abs(traj.depth[-1] - traj.depth[0]) > 0.5
+    with pytest.raises(TypeError, match="Problem"):
+        tj.compile_ahead(system)
+    assert not jax.jit(lambda s: tj.compile_ahead(dataclasses.replace(problem, system=s)))(
+        system)  # traced: nothing to compile apart
+
+
 @pytest.fixture(scope="module")
 def paper_run():
     """The paper's closed loop, short (N = 30 as in test_closed_loop.py, so that the

@@ -1,6 +1,7 @@
 """Steady towing vs an independent scipy integration; grid convergence (docs/model.md:
 steady state)."""
 
+import jax
 import numpy as np
 import pytest
 from conftest import SPHERE_REFERENCE_ARGS, sphere_system, steady_summary
@@ -90,3 +91,20 @@ def test_no_drag_hangs_vertically():
     depth = L + (T0 * L + w0 * L**2 / 2) / EA  # exact: strain is linear in s
     assert abs(float(st.positions[0, 2]) - depth) < 1e-8
     assert abs(float(st.positions[0, 0])) < 1e-8
+
+
+def test_the_polish_compiles_in_the_background_while_the_first_guess_runs(compile_calls):
+    """With a core free, the polish's program is built in a background thread from the
+    guess's shapes (towjax.steady.steady_shapes) and is the one the steady state uses."""
+    system = sphere_system(11)
+    shapes = tj.steady.steady_shapes(system)
+    ss = tj.steady_state(system)
+    polish = [(how, main) for name, how, main in compile_calls if name.endswith("polish")]
+    assert polish[0][0] in ("compiled", "disk") and not polish[0][1]
+    assert [main for _, main in polish[1:]] == [True] * (len(polish) - 1) and len(polish) > 1
+    built = [name for name, how, _ in compile_calls if how in ("compiled", "disk")]
+    assert len(built) == len(set(built))
+    for got, want in zip(jax.tree_util.tree_leaves(ss), jax.tree_util.tree_leaves(shapes),
+                         strict=True):
+        assert (got.shape, got.dtype, got.weak_type) == (want.shape, want.dtype, False)
+    assert ss.newton_residual < 1e-9

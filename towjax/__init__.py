@@ -40,7 +40,7 @@ from towjax.errors import (  # noqa: E402
     TowjaxError,
 )
 from towjax.montecarlo import montecarlo as run_montecarlo  # noqa: E402
-from towjax.problem import Problem, closed_loop_run, simulate, solve  # noqa: E402
+from towjax.problem import Problem, closed_loop_run, compile_ahead, simulate, solve  # noqa: E402
 from towjax.schedules import Schedule  # noqa: E402
 from towjax.schemes import BoxScheme, GeneralizedAlpha  # noqa: E402
 from towjax.ship import Heave, HeavingShip, ShipMotion, WaypointPath  # noqa: E402
@@ -63,6 +63,7 @@ __all__ = [
     "Trajectory",
     "Problem",
     "solve",
+    "compile_ahead",
     "WaypointPath",
     "check_trajectory",
     "closed_loop_run",

@@ -62,6 +62,11 @@ MAX_IN_MEMORY = 128
 
 _MEMORY: dict = {}
 _COMPILE_LOCK = threading.Lock()
+#: Background compilations (:func:`prefetch`) under way, by key.
+_PENDING: dict[str, threading.Thread] = {}
+_PENDING_LOCK = threading.Lock()
+#: Compilations to be stored under way, and JAX's cache setting before the first of them.
+_CACHE_OFF = {"count": 0, "enabled": False}
 _PACKAGE = Path(__file__).resolve().parent
 
 
@@ -306,15 +311,22 @@ def _without_jax_cache():
     it fails with "Function ... fusion not found"), so a stored one is compiled."""
     from jax.experimental.compilation_cache import compilation_cache
 
-    with _COMPILE_LOCK:  # one at a time: the setting is process-wide
-        enabled = jax.config.jax_enable_compilation_cache
-        compilation_cache.reset_cache()  # JAX decides once whether to use its cache
-        jax.config.update("jax_enable_compilation_cache", False)
-        try:
-            yield
-        finally:
-            jax.config.update("jax_enable_compilation_cache", enabled)
-            compilation_cache.reset_cache()
+    # The setting is process-wide: off from the first such compilation under way (in
+    # any thread, :func:`prefetch`) to the end of the last, so that they overlap.
+    with _COMPILE_LOCK:
+        if _CACHE_OFF["count"] == 0:
+            _CACHE_OFF["enabled"] = jax.config.jax_enable_compilation_cache
+            compilation_cache.reset_cache()  # JAX decides once whether to use its cache
+            jax.config.update("jax_enable_compilation_cache", False)
+        _CACHE_OFF["count"] += 1
+    try:
+        yield
+    finally:
+        with _COMPILE_LOCK:
+            _CACHE_OFF["count"] -= 1
+            if _CACHE_OFF["count"] == 0:
+                jax.config.update("jax_enable_compilation_cache", _CACHE_OFF["enabled"])
+                compilation_cache.reset_cache()
 
 
 def compiled_call(name: str, key_args, static: dict, build, *, devices: list | None = None,
@@ -332,13 +344,12 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
     a caller can keep what it would otherwise trace (the shapes of a carry).
 
     Returns ``(compiled, extra, how)`` with ``how`` one of ``"memory"``, ``"disk"``,
-    ``"compiled"``.
+    ``"compiled"``, or ``"prefetched"`` when it waited for a :func:`prefetch` of the
+    same program to finish.
     """
-    devices = [jax.devices()[0]] if devices is None else list(devices)
-    options = (f"{sorted((compiler_options or {}).items())!r} "
-               f"on devices {[d.id for d in devices]}")
-    static = {k: _by_name(v) for k, v in static.items()}
-    key, (treedef, types), persistent = _key(name, options, key_args, static)
+    key, treedef, types, persistent, static, devices = _entry(name, key_args, static, devices,
+                                                              compiler_options)
+    waited = _wait_for(key)
     hit = _MEMORY.get(key)
     # A hash alone is not trusted: the same static arguments (kept alive with the entry,
     # so no address is reused) and the same type objects (a class redefined in a
@@ -346,7 +357,7 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
     if hit is not None and _same(hit[2], static) and hit[3] == types:
         _MEMORY[key] = _MEMORY.pop(key)  # most recently used last
         STATS["memory"] += 1
-        return (hit[0], hit[1], "memory")
+        return (hit[0], hit[1], "prefetched" if waited else "memory")
     where = _directory()
     path = where / f"{key}.exe" if where is not None and persistent else None
     found, how = None, "compiled"
@@ -375,6 +386,96 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
     return (*found, how)
 
 
+def _entry(name: str, key_args, static: dict, devices: list | None,
+           compiler_options: dict | None) -> tuple:
+    """(key, treedef, types, persistent, static by name, devices) of a call."""
+    devices = [jax.devices()[0]] if devices is None else list(devices)
+    options = (f"{sorted((compiler_options or {}).items())!r} "
+               f"on devices {[d.id for d in devices]}")
+    static = {k: _by_name(v) for k, v in static.items()}
+    key, (treedef, types), persistent = _key(name, options, key_args, static)
+    return key, treedef, types, persistent, static, devices
+
+
+def _wait_for(key: str) -> bool:
+    """Wait for a background compilation of ``key`` (True if there was one to wait for)."""
+    thread = _PENDING.get(key)
+    if thread is None or thread is threading.current_thread():
+        return False
+    thread.join()
+    return True
+
+
+def prefetch(name: str, key_args, static: dict, build, *, devices: list | None = None,
+             compiler_options: dict | None = None) -> bool:
+    """Start :func:`compiled_call` of the same arguments in a background thread, so that
+    the program compiles (or loads) while this thread does something else (on a
+    2-core machine a compilation uses one core; docs/performance.md). ``key_args`` may
+    hold ``jax.ShapeDtypeStruct`` leaves where the values are not known yet (the key
+    and the program depend on the shapes only), and ``build`` must then lower from
+    them. The later :func:`compiled_call` with the concrete arguments waits for it
+    and gets its program; if the thread failed, that call compiles again (and raises
+    what the compilation raises there).
+
+    Returns False (starting nothing) when the program is in memory or under way, when
+    :func:`background_slots` are taken, or when JAX's ``disable_jit`` is on.
+    """
+    if jax.config.jax_disable_jit:
+        return False
+    key = _entry(name, key_args, static, devices, compiler_options)[0]
+    with _PENDING_LOCK:
+        if key in _MEMORY or key in _PENDING or len(_PENDING) >= background_slots():
+            return False
+        # Not a daemon: a process that ends meanwhile waits for it (a daemon thread
+        # inside XLA's compiler aborts the interpreter's exit); the command line
+        # ends without waiting (:func:`pending`).
+        thread = threading.Thread(target=_prefetched, name=f"towjax compile {name}",
+                                  args=(key, name, key_args, static, build, devices,
+                                        compiler_options))
+        _PENDING[key] = thread
+        thread.start()
+    return True
+
+
+def _prefetched(key: str, name: str, key_args, static: dict, build, devices,
+                compiler_options) -> None:
+    try:
+        # The key again in this thread: a trace setting of the caller's thread (a
+        # context manager) that this one does not see would give another program.
+        if _entry(name, key_args, static, devices, compiler_options)[0] == key:
+            compiled_call(name, key_args, static, build, devices=devices,
+                          compiler_options=compiler_options)
+    except BaseException:  # noqa: BLE001 (the call that needs it compiles and raises)
+        pass
+    finally:
+        with _PENDING_LOCK:
+            _PENDING.pop(key, None)
+
+
+def background_slots() -> int:
+    """Background compilations allowed at once: the usable cores but one (the caller's
+    thread keeps one; a compilation uses about one core). ``TOWJAX_BACKGROUND_COMPILES``
+    overrides it (0: none)."""
+    raw = os.environ.get("TOWJAX_BACKGROUND_COMPILES", "").strip()
+    if raw:
+        try:
+            return max(0, int(raw))
+        except ValueError:
+            warnings.warn(f"towjax: TOWJAX_BACKGROUND_COMPILES={raw!r} is not an integer: "
+                          "ignored", stacklevel=2)
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity on this platform
+        cores = os.cpu_count() or 1
+    return max(0, cores - 1)
+
+
+def pending() -> int:
+    """Background compilations (:func:`prefetch`) still under way."""
+    with _PENDING_LOCK:
+        return sum(t.is_alive() for t in _PENDING.values())
+
+
 class kept_jit:  # noqa: N801 (used like the decorator it wraps)
     """``jax.jit(fn, static_argnames=...)`` whose concrete calls use :func:`compiled_call`.
 
@@ -392,18 +493,29 @@ class kept_jit:  # noqa: N801 (used like the decorator it wraps)
         self._signature = inspect.signature(fn)
         self._name = f"{fn.__module__}.{fn.__qualname__}"
 
-    def __call__(self, *args, **kwargs):
-        if (jax.config.jax_disable_jit or jax.config.jax_debug_nans
-                or jax.config.jax_debug_infs or must_trace((args, kwargs))):
-            return self.jitted(*args, **kwargs)
+    def _call(self, args: tuple, kwargs: dict) -> tuple:
+        """(name, dynamic arguments, static arguments, build) of a call."""
         bound = self._signature.bind(*args, **kwargs)
         bound.apply_defaults()
         dynamic = {k: v for k, v in bound.arguments.items() if k not in self.static_argnames}
         static = {k: v for k, v in bound.arguments.items() if k in self.static_argnames}
-        compiled, _, _ = compiled_call(
-            self._name, dynamic, static, lambda: (self.jitted.lower(**dynamic, **static), None),
-            compiler_options=self.compiler_options)
+        return (self._name, dynamic, static,
+                lambda: (self.jitted.lower(**dynamic, **static), None))
+
+    def __call__(self, *args, **kwargs):
+        if (jax.config.jax_disable_jit or jax.config.jax_debug_nans
+                or jax.config.jax_debug_infs or must_trace((args, kwargs))):
+            return self.jitted(*args, **kwargs)
+        name, dynamic, static, build = self._call(args, kwargs)
+        compiled, _, _ = compiled_call(name, dynamic, static, build,
+                                       compiler_options=self.compiler_options)
         return compiled(**dynamic)
+
+    def prefetch(self, *args, **kwargs) -> bool:
+        """Start compiling the program of a call with these arguments in a background
+        thread (:func:`prefetch`; ``jax.ShapeDtypeStruct`` leaves for values not known
+        yet); the call itself then waits for it. Returns whether one was started."""
+        return prefetch(*self._call(args, kwargs), compiler_options=self.compiler_options)
 
 
 def kept(fn=None, *, static_argnames: tuple[str, ...] = (), compiler_options: dict | None = None):

@@ -26,15 +26,16 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import Array
 
 from towjax.checks import must_trace, time_grid
 from towjax.errors import ConfigError
 from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
-from towjax.simulation import rollout, run_segments
+from towjax.simulation import prefetch_run, rollout, run_segments
 from towjax.solver import NewtonOptions
 from towjax.status import INTERRUPTED
-from towjax.steady import SteadyState, steady_state
+from towjax.steady import SteadyState, steady_shapes, steady_state
 from towjax.system import State, TowSystem
 from towjax.trajectory import Trajectory
 from towjax.validation import validate_inputs, validate_system
@@ -150,6 +151,7 @@ def _solve_concrete(problem: Problem, n_out: int, every: int, throw: bool,
               n_nodes=system.cable.n_segments + 1)
     initial = problem.initial
     if initial is None:
+        compile_ahead(problem)  # the run's program, while the steady state is solved
         initial = steady_state(system, inputs=problem.inputs, scheme=problem.scheme,
                                passes=problem.steady_passes, raise_on_failure=throw)
     else:
@@ -162,6 +164,30 @@ def _solve_concrete(problem: Problem, n_out: int, every: int, throw: bool,
     if throw or traj.status == INTERRUPTED:  # Ctrl-C raises RunInterrupted either way
         traj.raise_for_status()
     return traj
+
+
+def compile_ahead(problem: Problem) -> bool:
+    """Start compiling (or loading) the run's program of ``problem`` in a background
+    thread and return at once: :func:`solve` of it, or of a problem of the same
+    structure and shapes, then waits for that program instead of compiling it. What
+    :func:`solve` does itself before it solves a steady state; call it yourself when
+    you do something else first (the ``towjax run`` command calls it before its
+    steady state). The program depends only on the shapes of the initial state
+    (:func:`~towjax.steady.steady_shapes` when the problem has none).
+
+    Returns whether a compilation was started: False when the program is in memory or
+    already under way, when no core is free for it (``TOWJAX_BACKGROUND_COMPILES``,
+    docs/user-guide.md, "Compilation cache"), or for a traced ``problem``.
+    """
+    if not isinstance(problem, Problem):
+        raise TypeError(f"compile_ahead takes a towjax.Problem, not {type(problem).__name__}")
+    if must_trace(problem):
+        return False
+    n_out, every = problem.grid
+    start = steady_shapes(problem.system) if problem.initial is None else problem.initial
+    return prefetch_run(problem.system, start.state, start.scales, float(problem.dt),
+                        problem.schedule, problem.options, problem.loop, problem.scheme,
+                        n_out, every)
 
 
 def _check_initial(system: TowSystem, initial: SteadyState) -> None:
@@ -196,24 +222,17 @@ def assemble(problem: Problem, state0: State, states: State, stats: tuple, statu
     z = cat(state0.z, states.z)
     positions = cat(state0.positions, states.positions)
     t = cat(state0.time, states.time)
-    body = jax.vmap(term.body_position)(jnp.asarray(z), jnp.asarray(positions[:, 0]))
-    sched = problem.schedule
-    if loop is None:
-        u = jax.vmap(sched.at)(jnp.asarray(t))
-    else:  # the deflections decided at each output time (applied over the next step)
-        u = cat(sched.at(state0.time), stats[3][:, -1])
-    attitude = jax.vmap(term.attitude)(jnp.asarray(z))  # (roll, pitch, yaw); zeros: no body
-    pitch, roll = attitude[:, 1], attitude[:, 0]
-    if loop is not None:
-        cmd = jax.vmap(loop.commands.at)(jnp.asarray(t))
-    else:  # open loop: nothing commanded; the "errors" are zero
-        cmd = jnp.stack([body[:, 2], pitch], axis=1)
+    # the deflections decided at each output time (applied over the next step)
+    decided = None if loop is None else stats[3][:, -1]
+    body, u, cmd, pitch, roll, extra = _columns(
+        term, problem.schedule, None if loop is None else loop.commands, t, z,
+        positions[:, 0], decided)
     n_steps = stats[0].shape[0] * stats[0].shape[1]
     traj = Trajectory(
         t=t, y=cat(state0.y, states.y), positions=positions, z=z, body_position=body,
         ship_position=cat(state0.ship_position, states.ship_position), deflections=u,
         depth_command=cmd[:, 0], pitch_command=cmd[:, 1], pitch=pitch, roll=roll,
-        extra=dict(term.describe(jnp.asarray(z), jnp.asarray(u))),
+        extra=extra,
         step_deflections=xp.reshape(stats[3], (n_steps, *stats[3].shape[2:])),
         newton_iterations=xp.reshape(stats[0], (-1,)),
         newton_residual=xp.reshape(stats[1], (-1,)),
@@ -221,6 +240,29 @@ def assemble(problem: Problem, state0: State, states: State, stats: tuple, statu
         status=status, steady_ok=steady_ok, failure=failure, compile_s=compile_s,
         run_s=run_s)
     return traj.to_numpy() if xp is np else traj
+
+
+@jax.jit
+def _columns(terminal, schedule: Schedule, commands, t: Array, z: Array, tow_end: Array,
+             decided: Array | None) -> tuple:
+    """The trajectory's derived columns at the output times ``t`` (s) from the
+    terminal's unknowns ``z`` and the body-end node positions ``tow_end`` (m), in one
+    program (not a few dozen eager operations): body position (m), deflections (rad;
+    ``decided`` by a loop after the first output, else the ``schedule``), the
+    commanded depth (m) and pitch (rad; open loop: the body's own, errors zero),
+    pitch, roll (rad) and the terminal's named outputs."""
+    body = jax.vmap(terminal.body_position)(z, tow_end)
+    if decided is None:
+        u = jax.vmap(schedule.at)(t)
+    else:
+        u = jnp.concatenate([schedule.at(t[0])[None], decided], axis=0)
+    attitude = jax.vmap(terminal.attitude)(z)  # (roll, pitch, yaw); zeros: no body
+    pitch, roll = attitude[:, 1], attitude[:, 0]
+    if commands is None:
+        cmd = jnp.stack([body[:, 2], pitch], axis=1)
+    else:
+        cmd = jax.vmap(commands.at)(t)
+    return body, u, cmd, pitch, roll, dict(terminal.describe(z, u))
 
 
 def simulate(system: TowSystem, initial: SteadyState, *, dt: float, t_end: float,

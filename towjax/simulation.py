@@ -625,14 +625,10 @@ def segment_outputs(n_out: int, every: int) -> int:
     return max(1, SEGMENT_STEPS // every)
 
 
-def _compiled_run(args: tuple, kw: dict):
-    """The compiled segment (:func:`_run_segment`) for ``args``, a placeholder carry for
-    its first call, and the seconds its compilation (or loading) took here (0 when
-    reused). Compiled once per process for each structure and set of shapes, and kept
-    on disk under a key of those (:mod:`towjax._executables`: a second process loads
-    it, and the carry's shapes, without tracing)."""
-    t0 = _time.perf_counter()
-
+def _run_program(args: tuple, kw: dict) -> tuple:
+    """The :func:`towjax._executables.compiled_call` arguments of the compiled segment
+    for ``args`` (its leaves arrays or ``jax.ShapeDtypeStruct``): name, key, static
+    arguments and the build (lowering), which keeps the carry's shapes with it."""
     def build():
         system, state0, scales, dt, inputs, _, loop = args
         shapes = jax.eval_shape(lambda s, x0, sc, h, u, lp: _start(prepared(s), x0, sc, h, u,
@@ -642,9 +638,40 @@ def _compiled_run(args: tuple, kw: dict):
         carry = (treedef, [(a.shape, np.dtype(a.dtype).str) for a in leaves])
         return _run.lower(*args, _zeros(carry), jnp.int32(0), jnp.int32(1), **kw), carry
 
+    return "towjax.simulation._run_segment", args, kw, build
+
+
+def _compiled_run(args: tuple, kw: dict):
+    """The compiled segment (:func:`_run_segment`) for ``args``, a placeholder carry for
+    its first call, and the seconds its compilation (or loading) took here (0 when
+    reused; the wait when it was compiling in the background, :func:`prefetch_run`).
+    Compiled once per process for each structure and set of shapes, and kept on disk
+    under a key of those (:mod:`towjax._executables`: a second process loads it, and
+    the carry's shapes, without tracing)."""
+    t0 = _time.perf_counter()
     compiled, carry, how = _executables.compiled_call(
-        "towjax.simulation._run_segment", args, kw, build, compiler_options=RUN_COMPILE_OPTIONS)
+        *_run_program(args, kw), compiler_options=RUN_COMPILE_OPTIONS)
     return compiled, _zeros(carry), 0.0 if how == "memory" else _time.perf_counter() - t0
+
+
+def _segment_args(system: TowSystem, state0: State, scales: Scales, dt: float,
+                  inputs: Schedule, options: NewtonOptions, loop, scheme: Scheme, n_out: int,
+                  every: int) -> tuple[tuple, dict]:
+    """The compiled segment's dynamic and static arguments for a run."""
+    return ((system, state0, scales, jnp.asarray(dt), inputs, options, loop),
+            dict(scheme=scheme, n_out=segment_outputs(n_out, every), every=every))
+
+
+def prefetch_run(system: TowSystem, state0: State, scales: Scales, dt: float,
+                 inputs: Schedule, options: NewtonOptions, loop, scheme: Scheme, n_out: int,
+                 every: int) -> bool:
+    """Start compiling the program of :func:`run_segments` with these arguments in a
+    background thread (:func:`towjax._executables.prefetch`), while the caller solves
+    the steady state: ``state0`` and ``scales`` may be ``jax.ShapeDtypeStruct`` PyTrees
+    (:func:`towjax.steady.steady_shapes`). Returns whether it started one."""
+    args, kw = _segment_args(system, state0, scales, dt, inputs, options, loop, scheme, n_out,
+                             every)
+    return _executables.prefetch(*_run_program(args, kw), compiler_options=RUN_COMPILE_OPTIONS)
 
 
 def _zeros(carry: tuple):
@@ -678,10 +705,10 @@ def run_segments(system: TowSystem, state0: State, scales: Scales, dt: float,
     status is ``INTERRUPTED`` and the failure's time that of the first step not
     computed). Raises :class:`RunInterrupted` when interrupted before the first output.
     """
-    args = (system, state0, scales, jnp.asarray(dt), inputs, options, loop)
-    seg = segment_outputs(n_out, every)
-    compiled, carry, compile_s = _compiled_run(args, dict(scheme=scheme, n_out=seg,
-                                                          every=every))
+    args, kw = _segment_args(system, state0, scales, dt, inputs, options, loop, scheme, n_out,
+                             every)
+    seg = kw["n_out"]
+    compiled, carry, compile_s = _compiled_run(args, kw)
     bar = ProgressBar(n_out) if progress else None
     t1 = _time.perf_counter()
     pieces, done, status = [], 0, OK

@@ -170,6 +170,27 @@ def _guess(system: TowSystem, rel: Array, z: Array) -> tuple[State, Scales]:
     return state, scales
 
 
+def _result(state: State, scales: Scales, iterations, residual, ok) -> SteadyState:
+    """The :class:`SteadyState`, its counters with fixed dtypes (strongly typed: what
+    :func:`steady_shapes` says a program is compiled for)."""
+    return SteadyState(state=state, scales=scales,
+                       newton_iterations=jnp.asarray(iterations, dtype=jnp.int32),
+                       newton_residual=jnp.asarray(residual, dtype=jnp.float64),
+                       ok=jnp.asarray(ok, dtype=bool))
+
+
+def steady_shapes(system: TowSystem) -> SteadyState:
+    """The shapes and dtypes (``jax.ShapeDtypeStruct`` leaves) of the steady state of
+    ``system``, without solving it: what a program that starts from it is compiled
+    for, so that it can compile while the steady state is solved (the run's program in
+    the background: :func:`towjax.simulation.prefetch_run`)."""
+    nodes = system.cable.n_segments + 1
+    rel = jax.ShapeDtypeStruct((nodes, 6), jnp.float64)
+    z = jax.ShapeDtypeStruct((system.terminal.n_unknowns,), jnp.float64)
+    # the polish keeps the guess's shapes
+    return jax.eval_shape(lambda r, zz: _result(*_guess(system, r, zz), 0, 0.0, True), rel, z)
+
+
 @kept(compiler_options=ONCE_COMPILE_OPTIONS)
 def _first_guess(system: TowSystem, body_position: Array, schedule: Schedule):
     """One shooting pass and the guess it gives, as one compiled program; also how far
@@ -260,8 +281,7 @@ def _steady_traced(system: TowSystem, inputs: Array, scheme: Scheme, options: Ne
         state, res = polish(system, state, scales, inputs, scheme, options)
         iterations = iterations + res.iterations
     ok = res.converged & (jnp.min(state.y[:, 0]) > 0.0) & (T0 > 0.0)
-    return SteadyState(state=state, scales=scales, newton_iterations=iterations,
-                       newton_residual=res.residual, ok=ok)
+    return _result(state, scales, iterations, res.residual, ok)
 
 
 def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
@@ -272,6 +292,11 @@ def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
     on NumPy copies: not as a few dozen small programs of eager operations)."""
     failure: TowjaxError | None = None
     n_passes = 8 if passes is None else passes
+    # The polish compiles in the background while the first guess compiles and runs
+    # (when a core is free for it: not while a run's program compiles, towjax.problem).
+    shapes = steady_shapes(system)
+    inputs = jax.eval_shape(lambda s: s.at(jnp.zeros(())), schedule)
+    polish.prefetch(system, shapes.state, shapes.scales, inputs, scheme, options)
     body_pos = jnp.asarray(system.ship.start_position, dtype=float)
     for _ in range(n_passes):  # fixed point on the body position (currents vary in space)
         state, scales, body_pos, moved, T0, j, t_min, inputs = _first_guess(system, body_pos,
@@ -305,8 +330,7 @@ def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
         failure = _out_of_water(system, state)
     if failure is not None and raise_on_failure:
         raise failure
-    return SteadyState(state=state, scales=scales, newton_iterations=jnp.asarray(iterations),
-                       newton_residual=residual, ok=jnp.asarray(failure is None))
+    return _result(state, scales, iterations, residual, failure is None)
 
 
 @jax.jit

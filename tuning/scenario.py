@@ -16,7 +16,7 @@ import numpy as np
 from towjax import presets
 from towjax.errors import ConfigError
 from towjax.paper import loop_limit_deg, metrics_window_start, paper_metrics
-from towjax.problem import Problem, solve
+from towjax.problem import Problem, compile_ahead, solve
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions
 from towjax.steady import SteadyState
@@ -105,7 +105,17 @@ class Scenario:
         commanded depth and the report of ``towjax paper``'s summary
         (:func:`towjax.paper.paper_metrics`: :func:`towjax.metrics.report` with the
         loop's deflection limit)."""
-        problem = dataclasses.replace(self.problem(system, params), steady_passes=None)
+        problem = self._evaluation(system, params)
         traj = solve(problem, progress=progress)
         return traj, traj.depth_command, paper_metrics(
             traj, limit_deg=loop_limit_deg(problem.loop), from_s=self.t_from)
+
+    def compile_evaluation(self, system: TowSystem | None = None, params: Any = None) -> bool:
+        """Start compiling :meth:`evaluate`'s run in a background thread (while something
+        else runs: an optimisation); :func:`towjax.compile_ahead`. Returns whether one
+        was started."""
+        return compile_ahead(self._evaluation(system, params))
+
+    def _evaluation(self, system: TowSystem | None, params: Any) -> Problem:
+        """The problem :meth:`evaluate` solves (the steady state until converged)."""
+        return dataclasses.replace(self.problem(system, params), steady_passes=None)

@@ -1,4 +1,4 @@
-"""The ``towjax`` command line (console script ``towjax = towjax.cli:main``).
+"""The ``towjax`` command line (console script ``towjax = towjax.cli:console``).
 
 ::
 
@@ -52,16 +52,18 @@ bem, calibrate); :mod:`towjax.cli.common` holds what they share.
 """
 
 import argparse
+import os
 import sys
 import warnings
 from collections.abc import Sequence
 
 import towjax
+from towjax import _executables
 from towjax.cli import montecarlo, tools, tow, tune, vehicle
 from towjax.cli.common import CREATED, PROG, error
 from towjax.errors import ConfigError, TowjaxError
 
-__all__ = ["build_parser", "controller_surface_main", "main"]
+__all__ = ["build_parser", "console", "controller_surface_main", "main"]
 
 #: The command groups, in the order of ``towjax --help``.
 COMMAND_GROUPS = (tow, vehicle, montecarlo, tools, tune)
@@ -102,6 +104,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         sys.stderr.write(f"\n{PROG}: interrupted" + (f" ({exc})" if str(exc) else "") + "\n")
         return 130
+
+
+def console() -> None:
+    """The console script ``towjax``: :func:`main` and exit with its status. A program
+    still compiling in the background that the command no longer needs (it failed or
+    was interrupted before the run it was compiled for) is not waited for."""
+    code = main()
+    if _executables.pending():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)  # a thread inside XLA's compiler would hold the exit until it ends
+    sys.exit(code)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:

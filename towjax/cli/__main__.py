@@ -1,7 +1,5 @@
 """``python -m towjax.cli``: the ``towjax`` command."""
 
-import sys
+from towjax.cli import console
 
-from towjax.cli import main
-
-sys.exit(main())
+console()

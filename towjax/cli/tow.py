@@ -106,6 +106,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         out = output_dir(out)
 
+    towjax.compile_ahead(cfg.problem())  # the run's program, while the steady state is solved
     steady, steady_summary, steady_s = _steady(cfg)
     n_steps = int(round(cfg.t_end / cfg.dt))
     info(f"simulating {cfg.t_end:g} s in {n_steps} steps of {cfg.dt:g} s "

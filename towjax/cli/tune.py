@@ -139,6 +139,8 @@ def cmd_tune(args) -> int:
     res0, cmd0, before = exact.evaluate(progress=not args.no_progress)
     tuned: dict[str, Any] = copy.deepcopy(data)
     if args.demo == "controller":
+        # the smooth controller's own runs (after the tuning) compile meanwhile
+        scenario.with_controller_mode("smooth").compile_evaluation()
         info("tuning the smooth controller's gains (L-BFGS, gradients through whole runs)")
         tr = tune_controller(scenario, maxiter=args.maxiter or 15, smoothing=args.smoothing,
                              bounds={} if args.no_bounds else None,

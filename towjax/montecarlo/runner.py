@@ -34,7 +34,7 @@ from towjax.progress import ProgressBar
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions
 from towjax.status import OK
-from towjax.steady import SteadyState, steady_state
+from towjax.steady import SteadyState, steady_shapes, steady_state
 
 #: Name of the ``vmap`` axis of a chunk (the Newton solves' ``batch_axis``).
 BATCH_AXIS = "batch"
@@ -174,14 +174,11 @@ def _strong(tree):
     return jax.tree_util.tree_map(leaf, tree)
 
 
-def _compiled(batch, spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple,
-              options: dict):
-    """The compiled chunk program ``batch`` (:func:`_batch_steady` or :func:`_batch`) for
-    ``spec``, ``mesh`` and these argument shapes (six shared, the rest split over the
-    mesh), compiled with XLA ``options``: once per process, and kept on disk under a key
-    of those (:mod:`towjax._executables`: a second process loads it without tracing)."""
-    t0 = time.perf_counter()
-
+def _program(batch, spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple) -> tuple:
+    """The :func:`towjax._executables.compiled_call` arguments (name, key, static
+    arguments, build) and devices of the chunk program ``batch`` (:func:`_batch_steady`
+    or :func:`_batch`) for ``spec``, ``mesh`` and these arguments (six shared, the rest
+    split over the mesh; arrays or ``jax.ShapeDtypeStruct`` with their shardings)."""
     def build():
         fn = partial(batch, spec=spec, lanes=lanes)
         if mesh is not None:
@@ -190,13 +187,32 @@ def _compiled(batch, spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple,
                                out_specs=P(MESH_AXIS), check_vma=False)
         return jax.jit(fn).lower(*args), None
 
-    compiled, _, how = _executables.compiled_call(
-        f"towjax.montecarlo.runner.{batch.__name__}", args,
-        # the mesh by its axes (its devices are the program's devices, below)
-        dict(spec=spec, mesh=None if mesh is None else (mesh.axis_names, mesh.devices.shape),
-             lanes=lanes), build,
-        devices=None if mesh is None else list(mesh.devices.flat), compiler_options=options)
+    # the mesh by its axes (its devices are the program's devices, below)
+    static = dict(spec=spec, mesh=None if mesh is None else (mesh.axis_names, mesh.devices.shape),
+                  lanes=lanes)
+    devices = None if mesh is None else list(mesh.devices.flat)
+    return (f"towjax.montecarlo.runner.{batch.__name__}", args, static, build), devices
+
+
+def _compiled(batch, spec: RunSpec, mesh: Mesh | None, lanes: int, args: tuple,
+              options: dict):
+    """The compiled chunk program of :func:`_program`, compiled with XLA ``options``:
+    once per process, and kept on disk under a key of those (:mod:`towjax._executables`:
+    a second process loads it without tracing); and the seconds it took here (0 when
+    reused, the wait when it compiled in the background)."""
+    t0 = time.perf_counter()
+    call, devices = _program(batch, spec, mesh, lanes, args)
+    compiled, _, how = _executables.compiled_call(*call, devices=devices,
+                                                  compiler_options=options)
     return compiled, 0.0 if how == "memory" else time.perf_counter() - t0
+
+
+def _initial_shapes(system, chunk: int, sharding) -> SteadyState:
+    """The shapes of a chunk's steady states (:func:`_batch_steady`'s result), split
+    over the mesh as its result is, before they are solved."""
+    return jax.tree_util.tree_map(
+        lambda a: jax.ShapeDtypeStruct((chunk, *a.shape), a.dtype, sharding=sharding),
+        steady_shapes(system))
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -322,6 +338,11 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
 
     t_start = time.perf_counter()
     ks0, th0 = device_args(0)
+    # The runs' program compiles in the background while the steady states' does and
+    # runs (:func:`towjax._executables.prefetch`).
+    call, run_devices = _program(_batch, spec, mesh, lanes,
+                              (*base, th0, ks0, _initial_shapes(system, chunk, sharding)))
+    _executables.prefetch(*call, devices=run_devices, compiler_options=RUN_COMPILE_OPTIONS)
     # The steady states (run once a scenario, in milliseconds) compiled apart from the
     # runs, for a single evaluation: the chunk's program compiles in less time.
     steady, compile_s = _compiled(_batch_steady, spec, mesh, lanes, (*base, th0, ks0),
