@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import jax
+import pytest
 
 PROBE = ("import json, warnings, jax\n"
          "with warnings.catch_warnings(record=True) as w:\n"
@@ -97,6 +98,28 @@ def test_second_process_reads_the_programs_the_first_wrote(tmp_path):
     # compiled by the first process and loaded by the second without tracing.
     assert first["stats"]["compiled"] >= 4 and first["stats"]["disk"] == 0
     assert second["stats"] == {**first["stats"], "disk": first["stats"]["compiled"], "compiled": 0}
+
+
+LAPACK = ("import json\n"
+          "import jax.numpy as jnp\n"
+          "import towjax\n"
+          "from towjax import _executables\n"
+          "solve = _executables.kept(lambda a, b: jnp.linalg.solve(a, b))\n"
+          "x = solve(jnp.array([[4.0, 1.0], [2.0, 3.0]]), jnp.array([1.0, 2.0]))\n"
+          "print(json.dumps({'x': [float(v).hex() for v in x], 'stats': _executables.STATS}))")
+
+
+def test_a_stored_program_with_a_lapack_call_loads_in_a_new_process(tmp_path):
+    """Its LAPACK kernels are initialised before it is loaded (a process that lowered
+    none would crash in the call); towjax's own programs have none and skip that."""
+    env = dict(TOWJAX_CACHE_DIR=str(tmp_path / "cache"))
+    first = _python(LAPACK, **env)
+    second = _python(LAPACK, **env)
+    assert first["stats"]["compiled"] == 1 and second["stats"]["disk"] == 1
+    assert second["x"] == first["x"]
+    assert [float.fromhex(v) for v in second["x"]] == pytest.approx([0.1, 0.6], rel=1e-14)
+    stored = [f.read_bytes() for f in (tmp_path / "cache").rglob("*.exe")]
+    assert len(stored) == 1 and b"lapack_" in stored[0]
 
 
 EDITED = ("from towjax import _executables\n"

@@ -196,7 +196,6 @@ def test_prefetch_compiles_in_the_background_for_the_later_call(monkeypatch):
                                rtol=1e-15)
     served = {k: _executables.STATS[k] - before[k] for k in before}
     assert served["compiled"] + served["disk"] == 1 and served["memory"] == 1
-    assert _executables.pending() == 0
     assert not _damped.prefetch(shape, 1.5, power=3)  # in memory now
     # a Python float is weakly typed, an array is not: another program, prefetched
     assert _damped.prefetch(shape, jax.ShapeDtypeStruct((), jnp.float64), power=3)
@@ -219,7 +218,9 @@ def test_prefetch_respects_the_slots_and_a_failure_raises_in_the_caller(monkeypa
     assert _executables.prefetch("tests.broken", (shape,), {}, broken)
     with pytest.raises(ValueError, match="no such program"):  # raised here, not lost
         _executables.compiled_call("tests.broken", (x,), {}, broken)
-    assert _executables.pending() == 0
+    # (other tests' background compilations may still run in this process)
+    assert _executables._entry("tests.broken", (x,), {}, None, None)[0] not in (
+        _executables._PENDING)
     monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "two")
     with pytest.warns(UserWarning, match="TOWJAX_BACKGROUND_COMPILES"):
         assert _executables.background_slots() >= 0

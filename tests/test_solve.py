@@ -154,7 +154,7 @@ def test_the_runs_program_compiles_in_the_background_while_the_steady_state_is_s
     assert len(built) == len(set(built))  # the polish too: nothing built twice
     for name in OUTPUT_FIELDS + STEP_FIELDS:
         np.testing.assert_array_equal(getattr(traj, name), getattr(reference, name), name)
-    assert traj.compile_s >= 0.0 and _executables.pending() == 0
+    assert traj.compile_s >= 0.0
 
 
 def test_compile_ahead_of_a_problem_from_a_given_steady_state(compile_calls):

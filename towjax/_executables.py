@@ -26,8 +26,8 @@ What keeps a hit the right program:
 Traced calls (inside a user's ``jit``, ``grad`` or ``vmap``) go through ``jax.jit``
 unchanged, and with the cache off (``TOWJAX_CACHE_DIR=off``) executables are kept in
 memory for the process only. A stored program is compiled without JAX's cache (what
-JAX loads from it does not serialise whole), and LAPACK is initialised before the
-first load (lowering does that otherwise).
+JAX loads from it does not serialise whole), and LAPACK is initialised before
+loading a program that calls it (lowering does that otherwise).
 """
 
 import contextlib
@@ -235,7 +235,8 @@ def _key(name: str, options: str, dynamic, static: dict) -> tuple[str, tuple, bo
 def _runtime_ready() -> None:
     """Initialise jaxlib's LAPACK kernels, which lowering a LAPACK operation does
     lazily: an executable loaded in a process that has lowered none segfaults in
-    its first LAPACK call (the Jacobian's LU)."""
+    its first LAPACK call. Called before loading an executable that holds one (~0.2 s;
+    towjax's own programs solve their small systems without LAPACK)."""
     try:
         from jaxlib import lapack
 
@@ -249,9 +250,10 @@ def _runtime_ready() -> None:
 def _load(path: Path, treedef, static: dict, devices: list):
     from jax.experimental import serialize_executable
 
-    _runtime_ready()
-    with open(path, "rb") as f:
-        payload, in_tree, out_tree, stored_treedef, stored_static, extra = pickle.load(f)
+    blob = path.read_bytes()
+    if b"lapack_" in blob:  # its LAPACK calls' names are in it (towjax's own have none)
+        _runtime_ready()
+    payload, in_tree, out_tree, stored_treedef, stored_static, extra = pickle.loads(blob)
     if stored_treedef != treedef or not _same(stored_static, static):
         return None
     compiled = serialize_executable.deserialize_and_load(

@@ -101,13 +101,23 @@ def is_traced(value: Any) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(value))
 
 
+def as_array(value: Any, dtype: Any = float) -> jax.Array:
+    """``value`` as a JAX array of ``dtype``: a concrete value by a transfer (``jnp.asarray``
+    of a list or a Python float compiles a small program, tens of ms each, a few dozen in a
+    command), a traced one by ``jnp.asarray``."""
+    if is_traced(value):
+        return jnp.asarray(value, dtype=dtype)
+    return jax.device_put(np.asarray(value, dtype=dtype))
+
+
 def must_trace(value: Any) -> bool:
     """True if a computation on ``value`` can only be traced: ``value`` holds a tracer,
     or ``jax.jit`` is tracing (then every array computed even from constants closed
     over is abstract, so no Python-side check or conversion of a result can run).
     The entry points with a concrete path (checks, compiled segments, raised errors)
     and a traced one choose by this."""
-    return is_traced(value) or isinstance(jnp.zeros(()), jax.core.Tracer)
+    # (a transfer, not jnp.zeros: no program compiled for the probe)
+    return is_traced(value) or isinstance(jax.device_put(np.float64(0.0)), jax.core.Tracer)
 
 
 def as_scalar(field: str, value: Any) -> float:

@@ -52,6 +52,13 @@ def inverse_pivoted(a: Array) -> Array:
     return lax.fori_loop(0, n, eliminate, m)[:, n:]
 
 
+def solve_small(a: Array, b: Array) -> Array:
+    """``a^-1 b`` for a small square ``a`` and a vector ``b`` (:func:`inverse_pivoted`):
+    no LAPACK call, so that a stored program holding it loads without initialising
+    LAPACK (~0.2 s of a cached command, towjax._executables)."""
+    return matvec(inverse_pivoted(a), b)
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class BlockTridiagonal:

@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from towjax.checks import as_array, is_traced
+
 
 def interpolate(t: Array, knots: Array, values: Array, shape: str = "linear") -> Array:
     """Value at time t between knots (constant outside); ``values`` is (K,) or (K, n).
@@ -49,8 +51,12 @@ class Schedule:
 
     @classmethod
     def constant(cls, values) -> "Schedule":
-        v = jnp.atleast_1d(jnp.asarray(values, dtype=float))
-        return cls(times=jnp.zeros(1), values=v[None, :])
+        if is_traced(values):
+            v = jnp.atleast_1d(jnp.asarray(values, dtype=float))
+            return cls(times=jnp.zeros(1), values=v[None, :])
+        # concrete: transfers, no small programs of eager operations
+        return cls(times=as_array([0.0]), values=as_array(np.atleast_1d(
+            np.asarray(values, dtype=float))[None, :]))
 
     def at(self, t: Array) -> Array:
         return interpolate(t, self.times, self.values, self.shape)
@@ -59,7 +65,7 @@ class Schedule:
 def as_schedule(inputs) -> Schedule:
     """None -> no inputs; an array -> constant; a Schedule (or any PyTree with ``at``) as is."""
     if inputs is None:
-        return Schedule.constant(jnp.zeros(0))
+        return Schedule.constant(np.zeros(0))
     if isinstance(inputs, jax.Array | np.ndarray | list | tuple | float | int):
         return Schedule.constant(inputs)
     return inputs  # a Schedule, or any PyTree with at(t)

@@ -34,7 +34,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from towjax.checks import as_plain, atleast_1d, check_array, check_finite_leaves, check_number
+from towjax.checks import (
+    as_array,
+    as_plain,
+    atleast_1d,
+    check_array,
+    check_finite_leaves,
+    check_number,
+)
 from towjax.errors import ConfigError
 from towjax.schedules import interpolate
 
@@ -79,11 +86,11 @@ class ShipMotion(AbstractShip):
         shape: "linear" or "cosine" interpolation between knots (static).
     """
 
-    speed_times: Array = dataclasses.field(default_factory=lambda: jnp.zeros(1))
-    speeds: Array = dataclasses.field(default_factory=lambda: jnp.full(1, 3.14))
-    heading_times: Array = dataclasses.field(default_factory=lambda: jnp.zeros(1))
-    headings: Array = dataclasses.field(default_factory=lambda: jnp.zeros(1))
-    start_position: Array = dataclasses.field(default_factory=lambda: jnp.zeros(3))
+    speed_times: Array = dataclasses.field(default_factory=lambda: as_array([0.0]))
+    speeds: Array = dataclasses.field(default_factory=lambda: as_array([3.14]))
+    heading_times: Array = dataclasses.field(default_factory=lambda: as_array([0.0]))
+    headings: Array = dataclasses.field(default_factory=lambda: as_array([0.0]))
+    start_position: Array = dataclasses.field(default_factory=lambda: as_array(np.zeros(3)))
     shape: str = dataclasses.field(default="linear", metadata=dict(static=True))
 
     @classmethod

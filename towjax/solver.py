@@ -497,7 +497,7 @@ class RootResult(NamedTuple):
 def _dense_update(jac: Array, r: Array, x: Array, max_step: float | None) -> Array:
     """One damped Newton update of :func:`dense_root`: at most ``max_step`` in max |dx|
     (smooth where dx -> 0, so the iteration stays differentiable where it is traced)."""
-    dx = jnp.linalg.solve(jac, -r)
+    dx = linalg.solve_small(jac, -r)
     if max_step is not None:
         dx = dx * (max_step / jnp.maximum(jnp.max(jnp.abs(dx)), max_step))
     return x + dx
@@ -550,8 +550,8 @@ def _dense_jvp(residual, jacobian, tol, max_iterations, max_step, primals, tange
     _, dF = jax.jvp(lambda p: residual(out.x, p), (params,), (tangents[0],))
     J = jax.jacfwd(lambda x: residual(x, params))(out.x)
     dx = lax.custom_linear_solve(lambda v: J @ v, -dF,
-                                 solve=lambda _, b: jnp.linalg.solve(J, b),
-                                 transpose_solve=lambda _, b: jnp.linalg.solve(J.T, b))
+                                 solve=lambda _, b: linalg.solve_small(J, b),
+                                 transpose_solve=lambda _, b: linalg.solve_small(J.T, b))
     t_out = jax.tree_util.tree_map(zero_tangent, out)
     return out, t_out._replace(x=dx)
 

@@ -25,9 +25,10 @@ from jax import Array, lax
 from towjax._executables import kept
 from towjax._xla import ONCE_COMPILE_OPTIONS
 from towjax.cable import cable_residual
-from towjax.checks import must_trace
+from towjax.checks import as_array, must_trace
 from towjax.errors import ConvergenceError, OutOfWaterError, SlackCableError, TowjaxError
 from towjax.frames import cable_frame
+from towjax.linalg import solve_small
 from towjax.schedules import Schedule, as_schedule
 from towjax.schemes import BoxScheme, Scheme
 from towjax.solver import NewtonOptions, implicit_solve
@@ -80,7 +81,7 @@ def _ode_rhs(s, x, system: TowSystem, ship_velocity: Array):
 
     base = momentum(jnp.zeros(3))
     K = jax.jacfwd(momentum)(jnp.zeros(3))
-    d = jnp.linalg.solve(K, -base)
+    d = solve_small(K, -base)
     stretch = 1.0 + system.cable.strain(T)
     return jnp.concatenate([d, stretch * D[:, 0]])
 
@@ -184,11 +185,17 @@ def steady_shapes(system: TowSystem) -> SteadyState:
     ``system``, without solving it: what a program that starts from it is compiled
     for, so that it can compile while the steady state is solved (the run's program in
     the background: :func:`towjax.simulation.prefetch_run`)."""
-    nodes = system.cable.n_segments + 1
-    rel = jax.ShapeDtypeStruct((nodes, 6), jnp.float64)
-    z = jax.ShapeDtypeStruct((system.terminal.n_unknowns,), jnp.float64)
-    # the polish keeps the guess's shapes
-    return jax.eval_shape(lambda r, zz: _result(*_guess(system, r, zz), 0, 0.0, True), rel, z)
+    def f64(*shape):
+        return jax.ShapeDtypeStruct(shape, jnp.float64)
+
+    # Written out (tracing _guess costs ~0.15 s of a cached command); what the guess
+    # and the polish give (tests/test_steady.py compares the two).
+    nodes, n_z = system.cable.n_segments + 1, system.terminal.n_unknowns
+    state = State(time=f64(), y=f64(nodes, 6), ydot=f64(nodes, 6), z=f64(n_z), zdot=f64(n_z),
+                  positions=f64(nodes, 3), ship_position=f64(3))
+    return SteadyState(state=state, scales=Scales(tension_ref=f64(), speed_ref=f64()),
+                       newton_iterations=jax.ShapeDtypeStruct((), jnp.int32),
+                       newton_residual=f64(), ok=jax.ShapeDtypeStruct((), bool))
 
 
 @kept(compiler_options=ONCE_COMPILE_OPTIONS)
@@ -308,7 +315,7 @@ def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
             break
     if failure is None and (not np.isfinite(float(t_min)) or float(t_min) <= 0.0):
         failure = SlackCableError(0.0, int(j), float(t_min))
-    iterations, residual = 0, jnp.asarray(jnp.inf)  # Newton updates of every polish pass
+    iterations, residual = 0, as_array(np.inf)  # Newton updates of every polish pass
     for _ in range(n_passes if failure is None else 0):
         new, res = polish(system, state, scales, inputs, scheme, options)
         iterations += int(res.iterations)
@@ -330,7 +337,9 @@ def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
         failure = _out_of_water(system, state)
     if failure is not None and raise_on_failure:
         raise failure
-    return _result(state, scales, iterations, residual, failure is None)
+    # NumPy scalars: transferred, not converted by a program of eager operations
+    return _result(state, scales, as_array(iterations, np.int32), residual,
+                   as_array(failure is None, bool))
 
 
 @jax.jit

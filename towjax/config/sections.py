@@ -16,6 +16,7 @@ import numpy as np
 from towjax import controller as ctl
 from towjax import presets
 from towjax.cable import Cable
+from towjax.checks import as_array
 from towjax.closed_loop import ControlLoop, SineDepthCommand
 from towjax.config.keys import (
     ANCHOR_KEYS,
@@ -497,11 +498,9 @@ def _ship(sec: Section, t_end: float = 100.0) -> Any:
                               start=sec.number("turn_start_s", 0.0), heading=heading,
                               shape=shape)
         heading_times, headings = m.heading_times, m.headings
-    ship = ShipMotion(speed_times=jnp.asarray(speed_times, dtype=float),
-                      speeds=jnp.asarray(speeds, dtype=float),
-                      heading_times=jnp.asarray(heading_times, dtype=float),
-                      headings=jnp.asarray(headings, dtype=float),
-                      start_position=jnp.asarray(start_position, dtype=float), shape=shape)
+    ship = ShipMotion(speed_times=as_array(speed_times), speeds=as_array(speeds),
+                      heading_times=as_array(heading_times), headings=as_array(headings),
+                      start_position=as_array(start_position), shape=shape)
     return with_heave(ship, heave)
 
 
@@ -651,8 +650,7 @@ def _current(table: Any, t_end: float = 100.0, name: str = "current",
     kind = _kind(name, table, allowed)
     sec = Section(name, table, CURRENT_TYPE_KEYS[kind])
     if kind == "uniform":
-        return UniformCurrent(jnp.asarray(sec.vector("velocity", [0.0, 0.0, 0.0], length=3),
-                                          dtype=float))
+        return UniformCurrent(as_array(sec.vector("velocity", [0.0, 0.0, 0.0], length=3)))
     if kind == "shear":
         return LinearShearCurrent(
             surface_velocity=jnp.asarray(sec.vector("surface_velocity", [0.0, 0.0], length=2)),
