@@ -15,7 +15,8 @@ from pathlib import Path
 MODULES = [
     "towjax", "towjax.system", "towjax.cable", "towjax.vehicle", "towjax.hydrodynamics",
     "towjax.terminals", "towjax.ship", "towjax.currents", "towjax.schedules", "towjax.schemes",
-    "towjax.solver", "towjax.linalg", "towjax.steady", "towjax.simulation", "towjax.trajectory",
+    "towjax.solver", "towjax.linalg", "towjax.steady", "towjax.simulation", "towjax.problem",
+    "towjax.trajectory",
     "towjax.metrics", "towjax.controller", "towjax.closed_loop", "towjax.trim",
     "towjax.presets", "towjax.paper", "towjax.status", "towjax.results", "towjax.netcdf",
     "towjax.progress",
