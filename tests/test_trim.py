@@ -37,3 +37,17 @@ def test_trim_out_of_reach_raises_a_convergence_error():
     assert _executables.STATS["compiled"] == compiled  # the same programs served it
     np.testing.assert_allclose(outputs[:2], [253.6, 0.0], atol=1e-4)
     assert float(deflections[0]) > math.radians(7.0)  # a smaller wing needs more
+
+
+def test_the_shooting_jacobian_compiles_in_the_background(compile_calls):
+    """With a core free, the trim's shooting Jacobian is built in a background thread
+    while the first steady state compiles and runs, and the Newton iteration uses it."""
+    deflections, outputs = trim(presets.paper(13), 240.0, 0.0,
+                                guess=jnp.deg2rad(jnp.array([5.0, 0.0])))
+    jac = [(how, main) for name, how, main in compile_calls
+           if name == "towjax.trim.shooting_jacobian"]
+    assert jac[0][0] in ("compiled", "disk") and not jac[0][1]
+    assert len(jac) > 1 and all(main for _, main in jac[1:])
+    built = [name for name, how, _ in compile_calls if how in ("compiled", "disk")]
+    assert len(built) == len(set(built))
+    np.testing.assert_allclose(outputs[:2], [240.0, 0.0], atol=1e-4)

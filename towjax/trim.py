@@ -126,12 +126,20 @@ def solve_steady_targets(make: Callable[[Array, Any], tuple[TowSystem, Array]], 
         _JACOBIANS[key] = jax.jit(lambda p, prm: jax.jacfwd(
             lambda x: shooting_outputs(*make(x, prm[0]))[sel])(p) / prm[2][:, None])
 
-    def jacobian(p, prm):
+    def program(p, prm) -> tuple:
         # kept on disk when ``make`` is a towjax function (towjax._executables)
-        compiled, _, _ = _executables.compiled_call(
-            "towjax.trim.shooting_jacobian", (p, prm), dict(make=make, select=select),
-            lambda: (_JACOBIANS[key].lower(p, prm), None), compiler_options=ONCE_COMPILE_OPTIONS)
+        return ("towjax.trim.shooting_jacobian", (p, prm), dict(make=make, select=select),
+                lambda: (_JACOBIANS[key].lower(p, prm), None))
+
+    def jacobian(p, prm):
+        compiled, _, _ = _executables.compiled_call(*program(p, prm),
+                                                    compiler_options=ONCE_COMPILE_OPTIONS)
         return compiled(p, prm)
+
+    # The Jacobian's program compiles in the background while the first steady state
+    # (the first residual) compiles and runs.
+    _executables.prefetch(*program(p0, (params, targets, tol)),
+                          compiler_options=ONCE_COMPILE_OPTIONS)
 
     last = {"evaluations": 0}  # the outputs of the latest evaluation: at the solution
 
