@@ -83,7 +83,10 @@ class Trajectory:
             (an empty dict at the edge when the run succeeded; after an interrupt: the
             time of the first step not computed).
         compile_s, run_s: wall time of compilation and of the run, s (NaN for a run
-            computed inside a trace).
+            computed inside a trace); ``compile_s`` is what the run waited for its
+            program: 0 when it was in memory, less than its compilation when that ran
+            in the background while the steady state was solved
+            (:func:`towjax.compile_ahead`).
     """
 
     t: Any
