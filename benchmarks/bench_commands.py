@@ -55,8 +55,22 @@ def _commit(tree: Path) -> str:
     return p.stdout.strip() or "?"
 
 
-def _once(tree: Path, case: str, cache: str, scratch: Path) -> float:
-    """Seconds of one command in a fresh interpreter (raises if it fails)."""
+def _reported(out: Path) -> dict:
+    """The command's own timings (``compile_s``, ``run_s``, ``wall_s``: the numbers
+    ending in ``_s`` at the top of the ``summary.json`` it wrote, or in its ``run``
+    entry, as the Monte Carlo writes them), if it wrote one."""
+    path = out / "summary.json"
+    if not path.is_file():
+        return {}
+    summary = json.loads(path.read_text())
+    run = summary.get("run")
+    found = {**(run if isinstance(run, dict) else {}), **summary}
+    return {k: v for k, v in found.items() if k.endswith("_s") and isinstance(v, float)}
+
+
+def _once(tree: Path, case: str, cache: str, scratch: Path) -> tuple[float, dict]:
+    """Seconds of one command in a fresh interpreter and the timings it reported
+    (raises if it fails)."""
     out = Path(tempfile.mkdtemp(dir=scratch))
     shutil.rmtree(out)  # the command creates it
     args = [a.replace("{out}", str(out)) for a in CASES[case]]
@@ -67,8 +81,9 @@ def _once(tree: Path, case: str, cache: str, scratch: Path) -> float:
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"{case} in {tree} failed ({p.returncode}):\n{p.stderr[-2000:]}")
+    reported = _reported(out)
     shutil.rmtree(out, ignore_errors=True)
-    return wall
+    return wall, reported
 
 
 def main(argv=None) -> int:
@@ -85,6 +100,7 @@ def main(argv=None) -> int:
     scratch = Path(tempfile.mkdtemp(prefix="towjax-bench-commands-"))
     caches = {name: str(scratch / f"cache-{name}") for name in trees}
     results: dict = {}
+    reports: dict = {}  # the commands' own timings (summary.json), where they write one
     try:
         for mode in a.modes:
             for case in a.cases:
@@ -92,20 +108,31 @@ def main(argv=None) -> int:
                     for name, tree in trees.items():
                         _once(tree, case, caches[name], scratch)
                 times: dict = {name: [] for name in trees}
+                own: dict = {name: [] for name in trees}
                 for _ in range(a.repeat):
                     for name, tree in trees.items():
                         cache = "off" if mode == "cold" else caches[name]
-                        times[name].append(_once(tree, case, cache, scratch))
+                        wall, reported = _once(tree, case, cache, scratch)
+                        times[name].append(wall)
+                        own[name].append(reported)
                 results.setdefault(mode, {})[case] = times
+                if any(own.values()):
+                    reports.setdefault(mode, {})[case] = own
                 row = "  ".join(f"{name} {min(t):6.2f} s ({' / '.join(f'{x:.1f}' for x in t)})"
                                 for name, t in times.items())
                 print(f"{mode:6s} {case:14s} {row}", flush=True)
+                for key in ("compile_s", "run_s"):  # what the commands reported
+                    if all(key in r for v in own.values() for r in v):
+                        row = "  ".join(f"{name} {min(r[key] for r in v):6.2f} s ("
+                                        + " / ".join(f"{r[key]:.1f}" for r in v) + ")"
+                                        for name, v in own.items())
+                        print(f"{'':6s}   {key:11s}  {row}", flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     doc = {"commits": {name: _commit(tree) for name, tree in trees.items()},
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs",
            "date": time.strftime("%Y-%m-%d %H:%M"), "repeat": a.repeat,
-           "wall_s": results,
+           "wall_s": results, "reported": reports,
            "best_s": {m: {c: {n: min(t) for n, t in v.items()} for c, v in r.items()}
                       for m, r in results.items()}}
     a.json.parent.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,12 @@ with the paper-exact and the smooth fuzzy controller), each case in its own proc
 - the floor: one residual and one solve per step.
 
 ``--baseline DIR`` runs the same cases from another checkout (``PYTHONPATH=DIR``)
-right after each case here, so the ratios are side by side on one machine. Prints a
+right after each case here, so the ratios are side by side on one machine. The cases'
+code is this file's, run against the other tree's ``towjax``: DIR needs the internal
+names it times (``simulation.rollout``, ``system.step_jacobian``, ``linalg.factor``,
+``towjax.RUN_COMPILE_OPTIONS``; commit 9bef9ec and later). Older trees, the baseline
+ed8c709 among them, are compared by whole commands (``bench_commands.py``, which also
+records the run and compile times the commands report). Prints a
 table and writes ``benchmarks/results/step.json`` (or ``--json PATH``).
 
     python benchmarks/bench_step.py [--baseline DIR] [--quick] [--repeat 3] [--json PATH]
@@ -207,7 +212,10 @@ def _child(root: Path, case: tuple, repeat: int) -> dict:
            str(repeat)]
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=str(root))
     if done.returncode != 0:
-        raise RuntimeError(f"{name} from {root} failed:\n{done.stderr[-3000:]}")
+        hint = ("\n(the other tree lacks a name this benchmark times: compare whole "
+                "commands with benchmarks/bench_commands.py)"
+                if "ImportError" in done.stderr or "AttributeError" in done.stderr else "")
+        raise RuntimeError(f"{name} from {root} failed:\n{done.stderr[-3000:]}{hint}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 

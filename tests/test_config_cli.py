@@ -383,6 +383,26 @@ def test_plotting_functions(run_dir, tmp_path):
     assert len(fig.axes) == 4
 
 
+def test_pyplot_imported_in_background():
+    """The commands that draw start matplotlib's import in a thread; ``pyplot()`` waits
+    for it and gives the headless Agg backend (fresh interpreter, no display)."""
+    code = (
+        "import sys, threading\n"
+        "import towjax.plotting as p\n"
+        "p.import_in_background(); first = p._IMPORTING; p.import_in_background()\n"
+        "assert p._IMPORTING is first and first.name == 'towjax-import-pyplot'\n"
+        "assert not first.daemon\n"
+        "plt = p.pyplot()\n"
+        "assert not first.is_alive() and plt is sys.modules['matplotlib.pyplot']\n"
+        "import matplotlib; print(matplotlib.get_backend().lower())\n")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MPLBACKEND")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "agg"
+
+
 def test_cli_bad_config_exits_cleanly(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[cable]\nlength = -5.0\n")

@@ -203,6 +203,42 @@ def test_prefetch_compiles_in_the_background_for_the_later_call(monkeypatch):
                                2.0 * np.exp(-x) * np.asarray(x) ** 3, rtol=1e-15)
 
 
+def test_prefetch_can_return_once_the_program_is_traced(monkeypatch):
+    """``wait_traced``: the program is traced in the background thread before prefetch
+    returns; XLA compiles it after, and the concrete call takes it (not built again).
+    A build that fails does not leave the caller waiting."""
+    import threading
+
+    # slots to spare: other tests' background compilations may still run in this process
+    monkeypatch.setenv("TOWJAX_BACKGROUND_COMPILES", "8")
+    monkeypatch.setattr(_executables, "_directory", lambda: None)  # built, not loaded
+    x = jnp.linspace(0.0, 3.0, 7)
+    shape = jax.ShapeDtypeStruct(x.shape, x.dtype)
+    built = []
+
+    def build():
+        built.append(threading.current_thread().name)
+        return jax.jit(lambda v: jnp.cumsum(jnp.sin(v) ** 2)).lower(shape), None
+
+    name = "tests.traced_first"
+    assert _executables.prefetch(name, (shape,), {}, build, wait_traced=True)
+    assert built == [f"towjax compile {name}"]  # traced there, before the return
+    compiled, _, how = _executables.compiled_call(name, (x,), {}, build)
+    assert built == [f"towjax compile {name}"] and how in ("prefetched", "memory")
+    np.testing.assert_allclose(compiled(x), np.cumsum(np.sin(np.asarray(x)) ** 2),
+                               rtol=1e-14)
+
+    def broken():
+        raise ValueError("no such program")
+
+    assert _executables.prefetch("tests.broken_traced", (shape,), {}, broken,
+                                 wait_traced=True)
+    key = _executables._entry("tests.broken_traced", (shape,), {}, None, None)[0]
+    assert key not in _executables._TRACED
+    with pytest.raises(ValueError, match="no such program"):
+        _executables.compiled_call("tests.broken_traced", (x,), {}, broken)
+
+
 def test_prefetch_respects_the_slots_and_a_failure_raises_in_the_caller(monkeypatch):
     x = jnp.linspace(0.0, 1.0, 4)
     shape = jax.ShapeDtypeStruct(x.shape, x.dtype)

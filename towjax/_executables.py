@@ -65,6 +65,9 @@ _COMPILE_LOCK = threading.Lock()
 #: Background compilations (:func:`prefetch`) under way, by key.
 _PENDING: dict[str, threading.Thread] = {}
 _PENDING_LOCK = threading.Lock()
+#: Set once a background compilation has traced and lowered its program (or found it
+#: on disk): what ``prefetch(..., wait_traced=True)`` waits for.
+_TRACED: dict[str, threading.Event] = {}
 #: Compilations to be stored under way, and JAX's cache setting before the first of them.
 _CACHE_OFF = {"count": 0, "enabled": False}
 _PACKAGE = Path(__file__).resolve().parent
@@ -364,6 +367,7 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
     path = where / f"{key}.exe" if where is not None and persistent else None
     found, how = None, "compiled"
     if path is not None and path.is_file():
+        _traced(key)  # loading needs no tracing
         try:
             found = _load(path, treedef, static, devices)
         except Exception:  # unreadable, from another build, a changed class: compile again
@@ -371,6 +375,7 @@ def compiled_call(name: str, key_args, static: dict, build, *, devices: list | N
         how = "disk" if found is not None else how
     if found is None:
         lowered, extra = build()
+        _traced(key)  # XLA's compilation from here on leaves the interpreter free
         with _without_jax_cache() if path is not None else contextlib.nullcontext():
             found = lowered.compile(compiler_options), extra
             try:
@@ -408,8 +413,15 @@ def _wait_for(key: str) -> bool:
     return True
 
 
+def _traced(key: str) -> None:
+    """A background compilation of ``key`` has lowered its program (or needs none)."""
+    event = _TRACED.pop(key, None)
+    if event is not None:
+        event.set()
+
+
 def prefetch(name: str, key_args, static: dict, build, *, devices: list | None = None,
-             compiler_options: dict | None = None) -> bool:
+             compiler_options: dict | None = None, wait_traced: bool = False) -> bool:
     """Start :func:`compiled_call` of the same arguments in a background thread, so that
     the program compiles (or loads) while this thread does something else (on a
     2-core machine a compilation uses one core; docs/performance.md). ``key_args`` may
@@ -418,6 +430,11 @@ def prefetch(name: str, key_args, static: dict, build, *, devices: list | None =
     them. The later :func:`compiled_call` with the concrete arguments waits for it
     and gets its program; if the thread failed, that call compiles again (and raises
     what the compilation raises there).
+
+    ``wait_traced``: return only once the thread has traced and lowered the program
+    (or found it on disk), so that its tracing does not share the interpreter with
+    the caller's: its XLA compilation, the longer part, then starts seconds earlier
+    and runs while the caller traces its own programs (docs/performance.md).
 
     Returns False (starting nothing) when the program is in memory or under way, when
     :func:`background_slots` are taken, or when JAX's ``disable_jit`` is on.
@@ -435,7 +452,10 @@ def prefetch(name: str, key_args, static: dict, build, *, devices: list | None =
                                   args=(key, name, key_args, static, build, devices,
                                         compiler_options))
         _PENDING[key] = thread
+        traced = _TRACED[key] = threading.Event()
         thread.start()
+    if wait_traced:
+        traced.wait()
     return True
 
 
@@ -450,6 +470,7 @@ def _prefetched(key: str, name: str, key_args, static: dict, build, devices,
     except BaseException:  # noqa: BLE001 (the call that needs it compiles and raises)
         pass
     finally:
+        _traced(key)  # also when it failed or found the program in memory
         with _PENDING_LOCK:
             _PENDING.pop(key, None)
 
@@ -513,11 +534,13 @@ class kept_jit:  # noqa: N801 (used like the decorator it wraps)
                                        compiler_options=self.compiler_options)
         return compiled(**dynamic)
 
-    def prefetch(self, *args, **kwargs) -> bool:
+    def prefetch(self, *args, wait_traced: bool = False, **kwargs) -> bool:
         """Start compiling the program of a call with these arguments in a background
         thread (:func:`prefetch`; ``jax.ShapeDtypeStruct`` leaves for values not known
-        yet); the call itself then waits for it. Returns whether one was started."""
-        return prefetch(*self._call(args, kwargs), compiler_options=self.compiler_options)
+        yet; ``wait_traced`` as there); the call itself then waits for it. Returns
+        whether one was started."""
+        return prefetch(*self._call(args, kwargs), compiler_options=self.compiler_options,
+                        wait_traced=wait_traced)
 
 
 def kept(fn=None, *, static_argnames: tuple[str, ...] = (), compiler_options: dict | None = None):

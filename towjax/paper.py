@@ -88,8 +88,10 @@ def write_outputs(res: Trajectory, out: Path, *, start_s: float = 300.0,
     """
     import matplotlib
 
+    from towjax.plotting import pyplot
+
+    plt = pyplot()  # after an import started in the background, if any
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
     t, cmd = res.t, res.depth_command

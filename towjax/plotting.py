@@ -1,8 +1,10 @@
 """Matplotlib figures of steady states and runs.
 
-matplotlib is imported inside the functions, so ``import towjax`` stays light. On
-a machine without a display (and with no backend chosen by ``MPLBACKEND`` or an
-earlier ``import matplotlib.pyplot``) the non-interactive Agg backend is used.
+matplotlib is imported inside the functions, so ``import towjax`` stays light; a
+command that will draw after a long computation starts that import in a thread first
+(:func:`import_in_background`). On a machine without a display (and with no backend
+chosen by ``MPLBACKEND`` or an earlier ``import matplotlib.pyplot``) the
+non-interactive Agg backend is used.
 
 Axes: horizontal distance from the ship's tow point (m) against depth (m, Z down,
 drawn increasing downward); see :mod:`towjax.postprocess` for the definitions.
@@ -11,6 +13,7 @@ Every function returns the :class:`matplotlib.figure.Figure` it drew on.
 
 import os
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,9 +27,41 @@ __all__ = ["plot_cable_snapshots", "plot_control_surface", "plot_fan_chart",
            "plot_metric_histograms", "plot_steady_shape", "plot_time_histories", "pyplot",
            "save_figure"]
 
+#: The thread of :func:`import_in_background`, once started.
+_IMPORTING: threading.Thread | None = None
+
+
+def import_in_background() -> None:
+    """Start importing ``matplotlib.pyplot`` in a thread (about half a second of a
+    command on a 2-core machine), so that a command that draws its figures after a long
+    computation does not wait for the import then: the computation releases the
+    interpreter while compiled code runs. :func:`pyplot` waits for it; an error in it
+    is raised there, by the import itself. Does nothing when it has been started or
+    pyplot is imported."""
+    global _IMPORTING
+    if _IMPORTING is None and "matplotlib.pyplot" not in sys.modules:
+        # Not a daemon: a daemon thread inside an import at the interpreter's exit can
+        # crash it; a command that ends first waits for the import.
+        _IMPORTING = threading.Thread(target=_quiet_import, name="towjax-import-pyplot")
+        _IMPORTING.start()
+
+
+def _quiet_import() -> None:
+    try:
+        _import_pyplot()
+    except Exception:  # noqa: BLE001 - pyplot() imports again and raises it
+        pass
+
 
 def pyplot():
-    """matplotlib.pyplot, with the Agg backend where there is no display."""
+    """matplotlib.pyplot, with the Agg backend where there is no display (after the
+    import :func:`import_in_background` started, if any)."""
+    if _IMPORTING is not None:
+        _IMPORTING.join()
+    return _import_pyplot()
+
+
+def _import_pyplot():
     import matplotlib
 
     headless = sys.platform.startswith("linux") and not (

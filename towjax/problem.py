@@ -168,8 +168,10 @@ def _solve_concrete(problem: Problem, n_out: int, every: int, throw: bool,
 
 def compile_ahead(problem: Problem) -> bool:
     """Start compiling (or loading) the run's program of ``problem`` in a background
-    thread and return at once: :func:`solve` of it, or of a problem of the same
-    structure and shapes, then waits for that program instead of compiling it. What
+    thread: :func:`solve` of it, or of a problem of the same structure and shapes, then
+    waits for that program instead of compiling it. Returns once the program is traced
+    (a second or two; tracing needs the interpreter, which two threads would share) and
+    lets XLA compile it (10-20 s on 2 cores) while the caller goes on. What
     :func:`solve` does itself before it solves a steady state; call it yourself when
     you do something else first (the ``towjax run`` command calls it before its
     steady state). The program depends only on the shapes of the initial state

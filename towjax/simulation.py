@@ -155,6 +155,11 @@ def _start(system: TowSystem, state0: State, scales: Scales, dt: Array, inputs: 
     return (state0, fac0, jnp.bool_(True), jnp.int32(OK), fail0, ctrl0)
 
 
+# Traced once for a compiled segment: its carry's shapes (``_run_program``) and the
+# segment's own start are the same trace (JAX caches a jitted function's trace).
+_start_traced = jax.jit(_start, static_argnames=("scheme",))
+
+
 def _settle(system: TowSystem, loop, t0: Array, dt: Array, k: Array, keep: Array,
             old: State, new: State, ctrl: tuple) -> tuple[State, tuple]:
     """The step's end (the paper's flow chart, steps 6-8): the state frozen after a
@@ -602,7 +607,8 @@ def _run_segment(system: TowSystem, state0: State, scales: Scales, dt: Array,
     """One segment of :func:`simulate`'s run: outputs ``k0 .. k0 + n_valid - 1`` (of a
     compiled size ``n_out``) from ``carry`` (ignored at ``k0 = 0``: the run's start)."""
     system = prepared(system)
-    carry = lax.cond(k0 == 0, lambda c: _start(system, state0, scales, dt, inputs, loop, scheme),
+    carry = lax.cond(k0 == 0,
+                     lambda c: _start_traced(system, state0, scales, dt, inputs, loop, scheme),
                      lambda c: c, carry)
     return _advance(system, state0.time, scales, dt, inputs, options, loop, scheme, carry, k0,
                     n_out, every, n_valid=n_valid)
@@ -631,9 +637,8 @@ def _run_program(args: tuple, kw: dict) -> tuple:
     arguments and the build (lowering), which keeps the carry's shapes with it."""
     def build():
         system, state0, scales, dt, inputs, _, loop = args
-        shapes = jax.eval_shape(lambda s, x0, sc, h, u, lp: _start(prepared(s), x0, sc, h, u,
-                                                                   lp, kw["scheme"]),
-                                system, state0, scales, dt, inputs, loop)
+        shapes = jax.eval_shape(lambda s, x0, sc, h, u, lp: _start_traced(
+            prepared(s), x0, sc, h, u, lp, kw["scheme"]), system, state0, scales, dt, inputs, loop)
         leaves, treedef = jax.tree_util.tree_flatten(shapes)
         carry = (treedef, [(a.shape, np.dtype(a.dtype).str) for a in leaves])
         return _run.lower(*args, _zeros(carry), jnp.int32(0), jnp.int32(1), **kw), carry
@@ -664,14 +669,17 @@ def _segment_args(system: TowSystem, state0: State, scales: Scales, dt: float,
 
 def prefetch_run(system: TowSystem, state0: State, scales: Scales, dt: float,
                  inputs: Schedule, options: NewtonOptions, loop, scheme: Scheme, n_out: int,
-                 every: int) -> bool:
+                 every: int, wait_traced: bool = True) -> bool:
     """Start compiling the program of :func:`run_segments` with these arguments in a
     background thread (:func:`towjax._executables.prefetch`), while the caller solves
     the steady state: ``state0`` and ``scales`` may be ``jax.ShapeDtypeStruct`` PyTrees
-    (:func:`towjax.steady.steady_shapes`). Returns whether it started one."""
+    (:func:`towjax.steady.steady_shapes`). With ``wait_traced`` it returns once the
+    program is traced and lowered, and XLA compiles it while the caller goes on.
+    Returns whether it started one."""
     args, kw = _segment_args(system, state0, scales, dt, inputs, options, loop, scheme, n_out,
                              every)
-    return _executables.prefetch(*_run_program(args, kw), compiler_options=RUN_COMPILE_OPTIONS)
+    return _executables.prefetch(*_run_program(args, kw), compiler_options=RUN_COMPILE_OPTIONS,
+                                 wait_traced=wait_traced)
 
 
 def _zeros(carry: tuple):

@@ -300,10 +300,12 @@ def _steady_concrete(system: TowSystem, schedule: Schedule, scheme: Scheme,
     failure: TowjaxError | None = None
     n_passes = 8 if passes is None else passes
     # The polish compiles in the background while the first guess compiles and runs
-    # (when a core is free for it: not while a run's program compiles, towjax.problem).
+    # (when a core is free for it: not while a run's program compiles, towjax.problem);
+    # traced first, alone: its XLA compilation is the longer one.
     shapes = steady_shapes(system)
     inputs = jax.eval_shape(lambda s: s.at(jnp.zeros(())), schedule)
-    polish.prefetch(system, shapes.state, shapes.scales, inputs, scheme, options)
+    polish.prefetch(system, shapes.state, shapes.scales, inputs, scheme, options,
+                    wait_traced=True)
     body_pos = jnp.asarray(system.ship.start_position, dtype=float)
     for _ in range(n_passes):  # fixed point on the body position (currents vary in space)
         state, scales, body_pos, moved, T0, j, t_min, inputs = _first_guess(system, body_pos,

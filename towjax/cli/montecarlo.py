@@ -9,7 +9,12 @@ from towjax.config import config_from_dict, distribution_for_config
 from towjax.errors import ConfigError
 from towjax.files import write_csv, write_json
 from towjax.paper import loop_limit_deg, metrics_window_start
-from towjax.plotting import plot_fan_chart, plot_metric_histograms, save_figure
+from towjax.plotting import (
+    import_in_background,
+    plot_fan_chart,
+    plot_metric_histograms,
+    save_figure,
+)
 
 
 def _uniform_param(text: str):
@@ -60,6 +65,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
           f"N = {cfg.system.cable.n_segments}, t_end = {cfg.t_end:g} s, metrics from "
           f"{t_from:g} s; {what}" + (f"; {', '.join(params)}" if params else ""))
     out = output_dir(args.out)
+    if cfg.output.plots:
+        import_in_background()  # matplotlib, while the runs compute
     res = mc.montecarlo(cfg.system, cfg.loop, cfg.inputs, n=args.n, key=args.seed,
                         distribution=dist, dt=cfg.dt, t_end=cfg.t_end, output_interval=interval,
                         t_from=t_from, scheme=cfg.scheme, options=cfg.newton,

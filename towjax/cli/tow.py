@@ -24,6 +24,7 @@ from towjax.config import MAX_SEGMENTS, RunConfig, load_config, make_scheme
 from towjax.errors import ConfigError, RunInterrupted
 from towjax.files import jsonable, write_csv, write_json
 from towjax.plotting import (
+    import_in_background,
     plot_cable_snapshots,
     plot_steady_shape,
     plot_time_histories,
@@ -107,6 +108,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         out = output_dir(out)
 
     towjax.compile_ahead(cfg.problem())  # the run's program, while the steady state is solved
+    if cfg.output.plots:
+        import_in_background()  # matplotlib, while the run computes
     steady, steady_summary, steady_s = _steady(cfg)
     n_steps = int(round(cfg.t_end / cfg.dt))
     info(f"simulating {cfg.t_end:g} s in {n_steps} steps of {cfg.dt:g} s "
@@ -221,6 +224,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         out = output_dir(args.out)
         info(f"paper scenario from {args.config}: N = {cfg.system.cable.n_segments}, "
               f"t_end = {cfg.t_end:g} s, {cfg.settings()['controller']['type']} controller")
+        import_in_background()  # matplotlib, while the run computes
         res = paper.run_config(cfg, progress=not args.no_progress)
         summary = paper.write_outputs(res, out, start_s=float(cfg.loop.start_time),
                                       limit_deg=paper.loop_limit_deg(cfg.loop), from_s=from_s)
@@ -242,6 +246,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         what = ("PID controller" if controller == "pid" else
                 f"{mode} fuzzy controller, {rule_table} rule table")
         info(f"paper scenario: N = {segments}, t_end = {t_end:g} s, {what}")
+        import_in_background()
         res = paper.run_paper(n_segments=segments, t_end=t_end, mode=mode, table=rule_table,
                               controller=controller, progress=not args.no_progress)
         summary = paper.write_outputs(res, out)

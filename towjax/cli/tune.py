@@ -35,7 +35,7 @@ from towjax.cli.common import config_data, info, output_dir
 from towjax.config import config_from_dict, distribution_for_config, dump_toml, fin_tables
 from towjax.errors import ConfigError
 from towjax.files import write_csv, write_json
-from towjax.plotting import plot_metric_histograms, pyplot, save_figure
+from towjax.plotting import import_in_background, plot_metric_histograms, pyplot, save_figure
 from tuning.codesign import (
     Requirement,
     codesign,
@@ -97,6 +97,7 @@ def cmd_tune(args) -> int:
     data = config_data(args.config, args.segments, args.t_end)
     out = output_dir(args.out)
     cfg = config_from_dict(data, source=args.config)
+    import_in_background()  # matplotlib, for the figures at the end
     if args.robust:
         baseline = None
         if args.baseline is not None:

@@ -339,10 +339,12 @@ def montecarlo(system, loop, inputs, *, n: int, key: Array | int = 0,
     t_start = time.perf_counter()
     ks0, th0 = device_args(0)
     # The runs' program compiles in the background while the steady states' does and
-    # runs (:func:`towjax._executables.prefetch`).
+    # runs (:func:`towjax._executables.prefetch`); traced first, alone, so that its XLA
+    # compilation (the longer part) starts at once.
     call, run_devices = _program(_batch, spec, mesh, lanes,
                               (*base, th0, ks0, _initial_shapes(system, chunk, sharding)))
-    _executables.prefetch(*call, devices=run_devices, compiler_options=RUN_COMPILE_OPTIONS)
+    _executables.prefetch(*call, devices=run_devices, compiler_options=RUN_COMPILE_OPTIONS,
+                          wait_traced=True)
     # The steady states (run once a scenario, in milliseconds) compiled apart from the
     # runs, for a single evaluation: the chunk's program compiles in less time.
     steady, compile_s = _compiled(_batch_steady, spec, mesh, lanes, (*base, th0, ks0),
