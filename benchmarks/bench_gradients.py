@@ -14,14 +14,20 @@ optimisers of ``tuning/`` are (``--compile-options default``), or with
 library fusions, every step's loop one kernel: faster runs, longer compiles;
 docs/performance.md).
 
+The compile times are cold: each process runs with the compilation cache off
+(``TOWJAX_CACHE_DIR=off``); ``--cached`` keeps the user's cache (the second run of an
+objective then loads its programs: compile and first call in a few seconds).
+
     python benchmarks/bench_gradients.py [--segments 50] [--t-end 1500] [--repeat 2]
-                                         [--compile-options run|default] [--json PATH]
+                                         [--compile-options run|default] [--cached]
+                                         [--json PATH]
 
 Prints a table and writes ``benchmarks/results/gradients.json`` (or ``--json PATH``).
 """
 
 import argparse
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -86,6 +92,8 @@ def main() -> None:
                     help="both: the run differentiable in forward and reverse mode (default); "
                          "reverse: for reverse mode only (towjax.solve(forward_mode=False), "
                          "as towjax tune runs it)")
+    ap.add_argument("--cached", action="store_true",
+                    help="keep the compilation cache on (default: off, cold compile times)")
     ap.add_argument("--json", metavar="PATH", default=str(HERE / "results" / "gradients.json"),
                     help="where to write the results (default benchmarks/results/gradients.json)")
     ap.add_argument("--child", choices=("forward", "gradient"), help=argparse.SUPPRESS)
@@ -99,7 +107,8 @@ def main() -> None:
         cmd = [sys.executable, __file__, "--child", kind, "--segments", str(args.segments),
                "--t-end", str(args.t_end), "--repeat", str(args.repeat),
                "--compile-options", args.compile_options, "--modes", args.modes]
-        done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        env = dict(os.environ) if args.cached else {**os.environ, "TOWJAX_CACHE_DIR": "off"}
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
         rows[kind] = json.loads(done.stdout.strip().splitlines()[-1])
     fwd, grad = rows["forward"], rows["gradient"]
     n = grad["n_params"]
@@ -107,6 +116,7 @@ def main() -> None:
     result = {
         "segments": args.segments, "t_end_s": args.t_end, "steps": fwd["n_steps"],
         "compile_options": args.compile_options, "modes": args.modes,
+        "compilation_cache": "on" if args.cached else "off",
         "forward_s": fwd["seconds"], "gradient_s": grad["seconds"],
         "ratio_gradient_forward": grad["seconds"] / fwd["seconds"],
         "forward_compile_and_first_call_s": fwd["first_call_s"],

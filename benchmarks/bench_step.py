@@ -28,8 +28,9 @@ table and writes ``benchmarks/results/step.json`` (or ``--json PATH``).
 
     python benchmarks/bench_step.py [--baseline DIR] [--quick] [--repeat 3] [--json PATH]
 
-Timings on a 2-core machine are distorted several times by any other process: run it
-on an idle machine.
+Each case runs with the compilation cache off (``TOWJAX_CACHE_DIR=off``: the compile
+column is a cold compile); ``--cached`` keeps it. Timings on a 2-core machine are
+distorted several times by any other process: run it on an idle machine.
 """
 
 import argparse
@@ -205,9 +206,11 @@ def run_case(body: str, mode, n_segments: int, t_end: float, repeat: int) -> dic
     )
 
 
-def _child(root: Path, case: tuple, repeat: int) -> dict:
+def _child(root: Path, case: tuple, repeat: int, cached: bool = False) -> dict:
     name, body, mode, n, t_end = case
     env = {**os.environ, "PYTHONPATH": str(root)}
+    if not cached:  # cold compile times
+        env["TOWJAX_CACHE_DIR"] = "off"
     cmd = [sys.executable, __file__, "--child", body, str(mode), str(n), str(t_end),
            str(repeat)]
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=str(root))
@@ -225,6 +228,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="shorter runs (smoke test)")
     ap.add_argument("--repeat", type=int, default=3, help="whole runs per case (best of)")
     ap.add_argument("--cases", nargs="*", help="names of the cases to run (default: all)")
+    ap.add_argument("--cached", action="store_true",
+                    help="keep the compilation cache on (default: off, cold compile times)")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "step.json"))
     ap.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -238,9 +243,10 @@ def main() -> None:
         cases = [(c[0], c[1], c[2], c[3], min(c[4], 100.0)) for c in cases]
     rows = []
     for case in cases:
-        row = {"case": case[0], "new": _child(ROOT, case, args.repeat)}
+        row = {"case": case[0], "new": _child(ROOT, case, args.repeat, args.cached)}
         if args.baseline:
-            row["baseline"] = _child(Path(args.baseline).resolve(), case, args.repeat)
+            row["baseline"] = _child(Path(args.baseline).resolve(), case, args.repeat,
+                                     args.cached)
             row["speedup"] = row["baseline"]["us_per_step"] / row["new"]["us_per_step"]
         rows.append(row)
         sys.stderr.write(f"  {case[0]:20s} {row['new']['us_per_step']:8.1f} us/step"
@@ -273,7 +279,7 @@ def main() -> None:
     meta = dict(machine=platform.machine(), cpu_count=os.cpu_count(),
                 python=platform.python_version(), date=time.strftime("%Y-%m-%d %H:%M"),
                 load_average=os.getloadavg(), baseline=args.baseline, quick=args.quick,
-                repeat=args.repeat)
+                repeat=args.repeat, compilation_cache="on" if args.cached else "off")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(dict(meta=meta, cases=rows), indent=2))
     print(f"\nwrote {args.json}")
