@@ -669,17 +669,16 @@ def _segment_args(system: TowSystem, state0: State, scales: Scales, dt: float,
 
 def prefetch_run(system: TowSystem, state0: State, scales: Scales, dt: float,
                  inputs: Schedule, options: NewtonOptions, loop, scheme: Scheme, n_out: int,
-                 every: int, wait_traced: bool = True) -> bool:
+                 every: int) -> bool:
     """Start compiling the program of :func:`run_segments` with these arguments in a
     background thread (:func:`towjax._executables.prefetch`), while the caller solves
     the steady state: ``state0`` and ``scales`` may be ``jax.ShapeDtypeStruct`` PyTrees
-    (:func:`towjax.steady.steady_shapes`). With ``wait_traced`` it returns once the
-    program is traced and lowered, and XLA compiles it while the caller goes on.
-    Returns whether it started one."""
+    (:func:`towjax.steady.steady_shapes`). Returns once the program is traced and
+    lowered (XLA compiles it while the caller goes on), and whether it started one."""
     args, kw = _segment_args(system, state0, scales, dt, inputs, options, loop, scheme, n_out,
                              every)
     return _executables.prefetch(*_run_program(args, kw), compiler_options=RUN_COMPILE_OPTIONS,
-                                 wait_traced=wait_traced)
+                                 wait_traced=True)
 
 
 def _zeros(carry: tuple):
